@@ -1,8 +1,15 @@
 """Per-frame latency of ``CUT3R.forward_sequence`` for the official presets (random weights).
 
-Prints a table and writes JSON. Example (what the README's Performance section reports)::
+Prints a table and writes JSON. Examples (what the README's Performance section reports)::
 
     python benchmarks/bench_forward.py --presets cut3r_224_linear --threads 1 2 --precision fp32 bf16
+    python benchmarks/bench_forward.py --presets cut3r_512_dpt --views 2 --priors cut3r none K P D KPD
+
+With ``--priors`` the script times, interleaved, plain CUT3R (``cut3r``) and G-CUT3R with the
+paper's guidance (4-block 768-d prior ViTs, 5 taps) given no priors (``none``: what absent priors
+cost), one prior (``K``, ``P``, ``D``) or several (``KPD``), and reports each as a ratio to CUT3R,
+by median and by minimum over the repeats (the minimum is the robust statistic on a shared,
+noisy machine: interference only ever adds time).
 
 For each preset and thread count the precisions are timed in alternation (after one warm-up
 each), so their ratio comes from one run on the same machine state; the per-frame time is the
@@ -70,6 +77,75 @@ def bench_preset(preset: str, size: tuple[int, int], args: argparse.Namespace) -
     return rows
 
 
+def _prior_views(views: list, variant: str) -> list:
+    """Attach synthetic priors (valid values; timing does not depend on them) to every view."""
+    if variant in ("cut3r", "none"):
+        return views
+    out = []
+    for i, v in enumerate(views):
+        b, _, h, w = v["img"].shape
+        pri = {}
+        if "K" in variant:
+            K = torch.tensor([[float(max(h, w)), 0, (w - 1) / 2], [0, float(max(h, w)), (h - 1) / 2], [0, 0, 1]])
+            pri["intrinsics"] = {"camera_intrinsics": K.expand(b, 3, 3).clone()}
+        if "P" in variant:
+            T = torch.eye(4).expand(b, 4, 4).clone()
+            T[:, 0, 3] = 0.1 * i
+            pri["pose"] = {"camera_pose": T}
+        if "D" in variant:
+            pri["depth"] = {"depthmap": 1 + torch.rand(b, h, w, generator=torch.Generator().manual_seed(i))}
+        out.append({**v, "priors": pri})
+    return out
+
+
+def bench_priors(preset: str, size: tuple[int, int], args: argparse.Namespace) -> list[dict]:
+    torch.manual_seed(0)
+    plain = gcut3r.create_model(preset).eval()
+    paper = plain.config.dec_depth >= 4  # official presets: the paper's guidance; tiny: a tiny one
+    guidance = gcut3r.GuidanceConfig() if paper else gcut3r.GuidanceConfig(num_heads=2, depth=3, taps=(0, 1, 2, 3))
+    guided = gcut3r.GCUT3R(plain.config, guidance).eval()
+    guided.load_state_dict(plain.state_dict(), strict=False)
+    seq = synthetic_views(args.views, height=size[0], width=size[1])
+    variants = {v: (plain if v == "cut3r" else guided, _prior_views(seq, v)) for v in args.priors}
+    rows = []
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        for p in args.precision:
+            times: dict[str, list[float]] = {v: [] for v in variants}
+            for model, views in variants.values():  # warm-up
+                _run(model, views, args.mode, p)
+            for _ in range(args.repeats):
+                for v, (model, views) in variants.items():
+                    times[v].append(_run(model, views, args.mode, p))
+            base = statistics.median(times[next(iter(variants))])
+            base_min = min(times[next(iter(variants))])
+            for v in variants:
+                med = statistics.median(times[v])
+                rows.append(
+                    dict(
+                        preset=preset,
+                        size=f"{size[0]}x{size[1]}",
+                        views=args.views,
+                        threads=threads,
+                        mode=args.mode,
+                        precision=p,
+                        priors=v,
+                        s_per_frame=med,
+                        min_s_per_frame=min(times[v]),
+                        all_s_per_frame=times[v],
+                        ratio_vs_first=med / base,
+                        min_ratio_vs_first=min(times[v]) / base_min,
+                    )
+                )
+                print(
+                    f"{preset:<18} {size[0]}x{size[1]} threads={threads} {p} priors={v:<6}: {med:8.3f} s/frame "
+                    f"(runs {', '.join(f'{t:.2f}' for t in times[v])}; x{med / base:.3f} of {next(iter(variants))}"
+                    f" by median, x{min(times[v]) / base_min:.3f} by minimum)",
+                    flush=True,
+                )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--presets", nargs="+", default=["cut3r_224_linear", "cut3r_512_dpt"])
@@ -85,13 +161,34 @@ def main() -> None:
         default=["fp32"],
         help="fp32 = parity numerics; bf16 = torch.autocast('cpu', bfloat16), fast on AMX/AVX512-BF16 CPUs",
     )
+    parser.add_argument(
+        "--priors",
+        nargs="+",
+        default=None,
+        choices=["cut3r", "none", "K", "P", "D", "KP", "KD", "PD", "KPD"],
+        help="time G-CUT3R with these priors against the first entry (use 'cut3r' first for the overhead)",
+    )
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/bench_forward.json"))
     args = parser.parse_args()
 
     rows = []
     for preset in args.presets:
         size = tuple(int(s) for s in args.size.split("x")) if args.size else DEFAULT_SIZE.get(preset, (64, 96))
-        rows += bench_preset(preset, size, args)
+        rows += bench_priors(preset, size, args) if args.priors else bench_preset(preset, size, args)
+    if args.priors:
+        print(f"\ntorch {torch.__version__}, {platform.machine()}, {args.views} views, mode {args.mode}")
+        print(
+            f"| preset | size | threads | precision | priors | s/frame (median) | x {args.priors[0]} (median) "
+            f"| x {args.priors[0]} (minimum) |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(
+                f"| {r['preset']} | {r['size']} | {r['threads']} | {r['precision']} | {r['priors']} "
+                f"| {r['s_per_frame']:.2f} | {r['ratio_vs_first']:.3f} | {r['min_ratio_vs_first']:.3f} |"
+            )
+        _write(args, rows)
+        return
     print(f"\ntorch {torch.__version__}, {platform.machine()}, {args.views} views, mode {args.mode}")
     print(f"| preset | size | threads | precision | s/frame | frames/s | speed-up vs {args.precision[0]} |")
     print("|---|---|---|---|---|---|---|")
@@ -100,6 +197,10 @@ def main() -> None:
             f"| {r['preset']} | {r['size']} | {r['threads']} | {r['precision']} | {r['s_per_frame']:.2f} "
             f"| {1 / r['s_per_frame']:.2f} | {r['speedup_vs_first_precision']:.2f} |"
         )
+    _write(args, rows)
+
+
+def _write(args: argparse.Namespace, rows: list[dict]) -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"torch": torch.__version__, "machine": platform.machine(), "argv": vars(args) | {"json": str(args.json)}}
     args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))

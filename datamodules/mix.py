@@ -62,6 +62,12 @@ class DatasetSpec:
     max_stride: int | None = None
 
 
+_HOW_TO_WRITE = (
+    "write shards with `gcut3r shards convert`; for recipes/demo.yaml run `gcut3r demo` once "
+    "or `gcut3r shards synthetic` (see the recipe's header)"
+)
+
+
 def resolve_urls(spec: DatasetSpec, key: str) -> list[str]:
     """Shard URLs of a spec; local paths must exist (the error names ``key``)."""
     items = [spec.urls] if isinstance(spec.urls, str) else list(spec.urls)
@@ -72,11 +78,11 @@ def resolve_urls(spec: DatasetSpec, key: str) -> list[str]:
             if path.is_dir():
                 index = read_index(path)
                 if index is None:
-                    raise FileNotFoundError(f"{key}: {item} has no index.json (write it with `gcut3r shards convert`)")
+                    raise FileNotFoundError(f"{key}: {item} has no index.json ({_HOW_TO_WRITE})")
                 out += [str(path / s["file"]) for s in index["shards"]]
                 continue
             if not path.is_file():
-                raise FileNotFoundError(f"{key}: {item} does not exist")
+                raise FileNotFoundError(f"{key}: {item} does not exist ({_HOW_TO_WRITE})")
             out.append(item)
             continue
         expanded = list(braceexpand.braceexpand(item))

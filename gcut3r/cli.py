@@ -1,6 +1,7 @@
 """The ``gcut3r`` command line: one console script with verbs.
 
-``gcut3r demo``     tiny synthetic end-to-end run on the CPU (no download)
+``gcut3r demo``     the prior ablation in miniature: synthetic shards -> fit -> table (CPU, no download)
+``gcut3r smoke``    one forward pass of a preset with random weights (batched = recurrent = streaming)
 ``gcut3r inspect``  show what a checkpoint contains (safely, without building anything from code)
 ``gcut3r info``     parameters and GFLOPs per frame, by part, for a preset and a set of priors
 ``gcut3r fit | validate | test --config recipes/X.yaml``   training (LightningCLI; ``--help`` lists every key)
@@ -22,6 +23,29 @@ import torch
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from gcut3r.demo.pipeline import DEFAULT_RECIPE, DemoOptions, run_demo
+
+    h, w = (int(x) for x in args.size.lower().split("x"))
+    options = DemoOptions(
+        out=Path(args.out),
+        configs=[Path(c) for c in args.config] if args.config else [DEFAULT_RECIPE],
+        train_clips=args.train_clips,
+        test_clips=args.test_clips,
+        height=h,
+        width=w,
+        seed=args.seed,
+        max_steps=args.max_steps,
+        threads=args.threads,
+        progress=not args.no_progress,
+        fit_args=list(args.fit_args),
+    )
+    run_demo(options)
+    return 0
+
+
+def _smoke(args: argparse.Namespace) -> int:
     from gcut3r.backbone.factory import create_model
     from gcut3r.synthetic_views import synthetic_views
 
@@ -29,7 +53,7 @@ def _demo(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     model = create_model(args.preset).eval()
     n_params = sum(p.numel() for p in model.parameters())
-    print(f"gcut3r demo: preset {args.preset} ({n_params:,} parameters, random weights), {args.views} views")
+    print(f"gcut3r smoke: preset {args.preset} ({n_params:,} parameters, random weights), {args.views} views")
     views = synthetic_views(args.views, height=args.height, width=args.width, seed=args.seed)
     with torch.inference_mode():
         t0 = time.perf_counter()
@@ -58,7 +82,7 @@ def _demo(args: argparse.Namespace) -> int:
     print(f"  outputs per view: {shapes}")
     print(f"  state: {tuple(states[-1].state_feat.shape)} tokens, pose memory {tuple(states[-1].mem.shape)}")
     print(f"  streaming (model.step) equals recurrent mode: max |diff| {worst:.1e}")
-    print("demo finished: the model ran end to end (random weights: numbers show the pipeline, not quality)")
+    print("smoke run finished: the model ran end to end (random weights: numbers show the pipeline, not quality)")
     return 0
 
 
@@ -135,14 +159,33 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gcut3r", description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = parser.add_subparsers(dest="verb", required=True)
 
-    demo = sub.add_parser("demo", help="tiny synthetic end-to-end run on the CPU")
-    demo.add_argument("--preset", default="cut3r_tiny_dpt", help="model preset (default: %(default)s)")
-    demo.add_argument("--views", type=int, default=4, help="views in the sequence (default: %(default)s)")
-    demo.add_argument("--height", type=int, default=64, help="image height, multiple of 16 (default: %(default)s)")
-    demo.add_argument("--width", type=int, default=96, help="image width, multiple of 16 (default: %(default)s)")
-    demo.add_argument("--threads", type=int, default=2, help="CPU threads (default: %(default)s)")
-    demo.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    demo = sub.add_parser(
+        "demo", help="synthetic shards -> fit the tiny G-CUT3R -> table of the 8 prior combinations (CPU, ~5 min)"
+    )
+    demo.add_argument("--out", default="runs/demo", help="output directory (default: %(default)s)")
+    demo.add_argument(
+        "--config", action="append", help="recipe file, repeatable (default: recipes/demo.yaml); later ones override"
+    )
+    demo.add_argument("--train-clips", type=int, default=256, help="training clips rendered (default: %(default)s)")
+    demo.add_argument("--test-clips", type=int, default=32, help="held-out clips evaluated (default: %(default)s)")
+    demo.add_argument("--size", default="64x96", help="HxW of the rendered scenes (default: %(default)s)")
+    demo.add_argument("--seed", type=int, default=0, help="seed of scenes, training, sampling (default: %(default)s)")
+    demo.add_argument("--max-steps", type=int, default=None, help="override the recipe's trainer.max_steps")
+    demo.add_argument("--threads", type=int, default=1, help="torch threads for training (default: %(default)s)")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bars")
+    demo.add_argument(
+        "fit_args", nargs="*", help="extra `gcut3r fit` arguments after --, e.g. -- --trainer.max_steps=50"
+    )
     demo.set_defaults(func=_demo)
+
+    smoke = sub.add_parser("smoke", help="one forward pass of a preset with random weights (seconds)")
+    smoke.add_argument("--preset", default="cut3r_tiny_dpt", help="model preset (default: %(default)s)")
+    smoke.add_argument("--views", type=int, default=4, help="views in the sequence (default: %(default)s)")
+    smoke.add_argument("--height", type=int, default=64, help="image height, multiple of 16 (default: %(default)s)")
+    smoke.add_argument("--width", type=int, default=96, help="image width, multiple of 16 (default: %(default)s)")
+    smoke.add_argument("--threads", type=int, default=2, help="CPU threads (default: %(default)s)")
+    smoke.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    smoke.set_defaults(func=_smoke)
 
     info = sub.add_parser("info", help="parameters and GFLOPs per frame by part (no weights needed)")
     info.add_argument("--preset", default="cut3r_512_dpt", help="backbone preset (default: %(default)s)")

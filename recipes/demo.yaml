@@ -1,6 +1,11 @@
-# The tiny CPU configuration on procedural synthetic scenes (README command one runs it).
-#   gcut3r fit --config recipes/demo.yaml
+# The embedded demo: the tiny G-CUT3R trained from scratch on procedural synthetic shards (CPU).
+#   gcut3r demo                                   # renders the shards, runs this recipe, evaluates
+#   gcut3r fit --config recipes/demo.yaml         # the training alone (needs the shards below:
+#       gcut3r shards synthetic --out runs/demo/shards/train --clips 256 --workers 2
+#       gcut3r shards synthetic --out runs/demo/shards/test --clips 32 --split test)
 # Every key is explained by `gcut3r fit --help` and the docstrings of the classes named here.
+# On a 2-core CPU run it with OMP_NUM_THREADS=1 (the demo does): for this model one thread is
+# ~2.5x faster than two, and the loader worker takes the other core.
 seed_everything: 0
 model:
   class_path: gcut3r.train.module.GCUT3RModule
@@ -13,28 +18,34 @@ model:
       num_heads: 2                 # tiny decoder width 16
       depth: 3
       taps: [0, 1, 2, 3]           # the tiny decoder has 3 blocks: positions 0..3
-      fusion: zeroconv
+      fusion: zeroconv             # recipes/ablations/demo_fusion_conv.yaml: plain conv
     priors:
       probabilities: null          # all 8 combinations of {K, P, D} equally likely
       per_view: false
-      simulate: true
+      simulate: true               # noisy / sparse priors in training (each modality's simulate)
     optim:
-      lr: 1.0e-3
+      lr: 3.0e-3                     # from scratch (1e-3: pose priors barely used after 400 steps)
       min_lr: 1.0e-4
       warmup: 20
       weight_decay: 0.05
     val_prior_sets: [none, K, P, D, KP, KD, PD, KPD]
     log_images_every_n_steps: 100
 data:
-  class_path: datamodules.SyntheticDataModule
+  class_path: datamodules.MixDataModule
   init_args:
+    datasets:
+      - {name: synthetic, urls: runs/demo/shards/train}
+    val_datasets:                  # held-out scenes (other seeds than the training clips)
+      - {name: synthetic_heldout, urls: runs/demo/shards/test}
+    test_datasets:
+      - {name: synthetic_heldout, urls: runs/demo/shards/test}
     num_views: 4
-    height: 64
-    width: 96
-    num_train_clips: 512
-    num_val_clips: 16
+    resolutions: [[96, 64]]        # (W, H) = the rendered size
+    aug_crop: 8
+    color_jitter: true
     batch_size: 4
-    num_workers: 0
+    num_workers: 1
+    shuffle_buffer: 32
 trainer:
   accelerator: cpu
   devices: 1
@@ -42,7 +53,7 @@ trainer:
   max_steps: 400
   val_check_interval: 200          # steps (the training stream is endless)
   check_val_every_n_epoch: null
-  limit_val_batches: 4
+  limit_val_batches: 2
   gradient_clip_val: 1.0
   log_every_n_steps: 10
   default_root_dir: runs/demo

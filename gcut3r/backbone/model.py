@@ -98,6 +98,9 @@ class CUT3R(nn.Module):
         self.dec_norm_state = nn.LayerNorm(D, eps=c.norm_eps)
         self.downstream_head = build_head(c, self.rope)
         self._checkpointing = {"encoder": False, "ray_encoder": False, "decoder": False}
+        #: Batched mode runs the heads of several views in one call of at most this many samples
+        #: (1 = one call per view, as the official code does; the outputs are the same).
+        self.max_head_batch = 64
         self.reset_parameters()
 
     # ------------------------------------------------------------------------------ set-up
@@ -284,6 +287,24 @@ class CUT3R(nn.Module):
                 reading the pose token from the memory.
             update_state: Compute the next state; if False the input state is returned as is.
         """
+        head_input, new_state = self._decode_tokens(feat, pos, view, state, learned_pose_token, update_state)
+        return self.downstream_head(head_input, view.size, pos), new_state
+
+    def _decode_tokens(
+        self,
+        feat: Tensor,
+        pos: Tensor,
+        view: PreparedView,
+        state: RecurrentState,
+        learned_pose_token: bool,
+        update_state: bool = True,
+    ) -> tuple[list[Tensor], RecurrentState]:
+        """Steps 2, 3 and 5 of one view: the heads' input tokens and the next state.
+
+        Returns:
+            ``[f_i (B, N, E), mid (B, N, D), late (B, N, D), last (B, 1 + N, D)]`` and the new state
+            (the input state if ``update_state`` is False).
+        """
         query = feat.mean(dim=1, keepdim=True)
         if learned_pose_token:
             pose_feat = self.pose_token.expand(feat.shape[0], -1, -1)
@@ -293,13 +314,35 @@ class CUT3R(nn.Module):
         new_state_feat, dec = self.decode(state, feat, pos, pose_feat, need_state=update_state, guidance=guidance)
         depth = self.config.dec_depth
         head_input = [dec[0], dec[depth * 2 // 4][:, 1:], dec[depth * 3 // 4][:, 1:], dec[depth]]
-        out = self.downstream_head(head_input, view.size, pos)
         if not update_state:
-            return out, state
+            return head_input, state
         assert new_state_feat is not None
         new_mem = self.pose_retriever.update_mem(state.mem, query, dec[depth][:, 0:1])
         new_state = state.updated(new_state_feat, new_mem, view.update, view.reset)
-        return out, (new_state if context is None else replace(new_state, context=context))
+        return head_input, (new_state if context is None else replace(new_state, context=context))
+
+    def _heads_over_views(
+        self, head_inputs: list[list[Tensor]], positions: list[Tensor], size: tuple[int, int]
+    ) -> list[Output]:
+        """Run the heads on several views of equal size in as few calls as ``max_head_batch`` allows.
+
+        The heads act on each sample independently, so stacking the V views along the batch (V
+        inputs of B samples -> calls of up to ``max_head_batch`` samples) gives the per-view
+        outputs in fewer, larger kernels. ``head_inputs[v]`` as returned by :meth:`_decode_tokens`.
+        """
+        b = positions[0].shape[0]
+        per_call = max(1, self.max_head_batch // max(b, 1))
+        outputs: list[Output] = []
+        for start in range(0, len(head_inputs), per_call):
+            group = head_inputs[start : start + per_call]
+            if len(group) == 1:
+                outputs.append(self.downstream_head(group[0], size, positions[start]))
+                continue
+            stacked = [torch.cat([h[k] for h in group]) for k in range(len(group[0]))]
+            out = self.downstream_head(stacked, size, torch.cat(positions[start : start + len(group)]))
+            pieces = {k: v.split(b) for k, v in out.items()}
+            outputs.extend({k: pieces[k][i] for k in out} for i in range(len(group)))
+        return outputs
 
     def view_guidance(
         self, view: PreparedView, state: RecurrentState, advance: bool = True
@@ -340,17 +383,26 @@ class CUT3R(nn.Module):
             raise ViewError(f"the views have batch size {prepared[0].batch} but the given state has {state.batch}")
         states = [state]
         feats = self._features_batched(prepared) if mode == "batched" else None
-        outputs = []
+        outputs: list[Output] = []
+        head_inputs: list[list[Tensor]] = []
+        positions: list[Tensor] = []
         for i, view in enumerate(prepared):
             feat = feats[i] if feats is not None else self._features_recurrent(view)
             pos = _grid(view, self.config.patch_size)
             # the last view's new state is only computed when it is returned
             keep = return_state or i < len(prepared) - 1
             first = state.num_views == 0
-            out, state = self._decode_view(feat, pos, view, state, learned_pose_token=first, update_state=keep)
-            outputs.append(out)
+            if mode == "batched":  # heads later, over all views at once (same sizes)
+                head_input, state = self._decode_tokens(feat, pos, view, state, first, update_state=keep)
+                head_inputs.append(head_input)
+                positions.append(pos)
+            else:
+                out, state = self._decode_view(feat, pos, view, state, learned_pose_token=first, update_state=keep)
+                outputs.append(out)
             if return_state:
                 states.append(state)
+        if head_inputs:
+            outputs = self._heads_over_views(head_inputs, positions, prepared[0].size)
         return (outputs, states) if return_state else outputs
 
     def forward(

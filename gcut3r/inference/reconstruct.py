@@ -289,10 +289,16 @@ class Reconstructor:
         self, points_path: Path, cameras: list[CameraRecord], summary: ReconstructionSummary, size: int
     ) -> None:
         opts = self.options
-        data = np.fromfile(points_path, dtype=_POINT_RECORD) if summary.points_total else np.empty(0, _POINT_RECORD)
-        if len(data) > opts.max_points:
-            idx = np.linspace(0, len(data) - 1, opts.max_points).round().astype(np.int64)
-            data = data[idx]
+        data = np.empty(0, _POINT_RECORD)
+        if summary.points_total:
+            # memory-mapped: only the (at most max_points) exported records are read into memory
+            stored = np.memmap(points_path, dtype=_POINT_RECORD, mode="r")
+            if len(stored) > opts.max_points:
+                idx = np.linspace(0, len(stored) - 1, opts.max_points).round().astype(np.int64)
+                data = np.array(stored[idx])
+            else:
+                data = np.array(stored)
+            del stored
         points, colors = np.asarray(data["xyz"], np.float64), np.asarray(data["rgb"], np.uint8)
         summary.points_exported = len(points)
         write_point_cloud(self.out / "points.ply", points, colors)

@@ -81,6 +81,15 @@ class GCUT3RModule(pl.LightningModule):
         seed: int = 0,
     ) -> None:
         super().__init__()
+        # plain dicts come back from a checkpoint's hyper-parameters (load_from_checkpoint)
+        if isinstance(guidance, dict):
+            guidance = GuidanceConfig.from_dict(guidance)
+        if isinstance(priors, dict):
+            priors = PriorSampling(**priors)
+        if isinstance(loss, dict):
+            loss = LossConfig(**loss)
+        if isinstance(optim, dict):
+            optim = OptimConfig(**optim)
         self.model = self._build(preset, init_checkpoint, guidance)
         counts = apply_freeze(self.model, freeze, freeze_regex or (), train_regex or ())
         if gradient_checkpointing:

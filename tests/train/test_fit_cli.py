@@ -70,6 +70,12 @@ def test_export_writes_an_inference_checkpoint(tmp_path, capsys):
     assert "optimizer_states" not in torch.load(tmp_path / "model.pth", weights_only=True)
     direct = gcut3r.load_model(last)  # training checkpoints load directly too
     assert all(torch.equal(v, ours[k]) for k, v in direct.state_dict().items())
+    # and Lightning's own loader rebuilds the module from the stored hyper-parameters
+    from gcut3r.train.module import GCUT3RModule
+
+    module = GCUT3RModule.load_from_checkpoint(last, map_location="cpu")
+    assert module.model.guidance_config == cli.model.model.guidance_config
+    assert all(torch.equal(v, ours[k]) for k, v in module.model.state_dict().items())
 
 
 def test_non_finite_loss_skips_the_step(tmp_path, monkeypatch):
@@ -97,7 +103,9 @@ def test_every_recipe_parses(tmp_path, capsys):
 
     root = Path(__file__).parents[2] / "recipes"
     paper = root / "gcut3r_512_all_priors.yaml"
-    configs = [[root / "demo.yaml"], [paper]] + [[paper, p] for p in sorted((root / "ablations").glob("*.yaml"))]
+    demo = root / "demo.yaml"
+    overlays = sorted((root / "ablations").glob("*.yaml"))
+    configs = [[demo], [paper]] + [[demo if p.stem.startswith("demo_") else paper, p] for p in overlays]
     assert len(configs) >= 12
     for files in configs:
         args = ["fit"] + [x for f in files for x in ("--config", str(f))] + ["--print_config"]
@@ -106,7 +114,7 @@ def test_every_recipe_parses(tmp_path, capsys):
         assert exit_info.value.code in (None, 0), files
         printed = capsys.readouterr().out
         assert "class_path: gcut3r.train.module.GCUT3RModule" in printed, files
-        if files[-1].stem == "fusion_conv":
+        if files[-1].stem in ("fusion_conv", "demo_fusion_conv"):
             assert "fusion: conv" in printed
         if files[-1].stem == "taps_all12":
             assert "- 11" in printed

@@ -1,0 +1,144 @@
+"""Time of one optimiser step (forward + backward + AdamW) with the official loss.
+
+Default: the 224 linear preset, encoder frozen (the official fine-tuning policy), 2 views of
+224 x 224, batch 1, random weights, a synthetic scene with exact ground truth. Prints a table and
+writes JSON::
+
+    python benchmarks/bench_train.py                        # cut3r_224_linear, plain vs all priors
+    python benchmarks/bench_train.py --preset cut3r_tiny_dpt --size 64x96 --views 4 --batch 4 \\
+        --freeze none --threads 1 2 --head-batch 1 64       # the demo's step: threads, batched heads
+
+Every (variant, threads, head batch) setting is timed in alternation (after one warm-up step
+each); the reported time is the median. ``--head-batch 1`` runs the heads once per view (as the
+official code does), larger values stack the views (``CUT3R.max_head_batch``; same outputs).
+Peak RSS is the process's maximum resident set size after each setting's warm-up (monotonic, so
+read it as an upper bound for the later settings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import platform
+import resource
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+import gcut3r
+from datamodules.synthetic.scenes import SceneConfig, render_clip
+from datamodules.views import make_views
+from gcut3r.train.freeze import apply_freeze
+from gcut3r.train.loss import CUT3RLoss
+from gcut3r.train.priors import PriorSampler, PriorSampling
+
+
+def _batch(views: int, h: int, w: int, batch: int) -> list[dict]:
+    samples = []
+    for b in range(batch):
+        clip = render_clip(b, SceneConfig(height=h, width=w, num_views=views, outdoor_probability=0.0))
+        samples.append(make_views(clip.images, clip.depth, clip.intrinsics, clip.c2w, clip.sky))
+    out = []
+    for v in range(views):
+        first = samples[0][v]
+        out.append(
+            {
+                k: torch.stack([s[v][k] for s in samples])
+                if isinstance(first[k], torch.Tensor)
+                else [s[v][k] for s in samples]
+                for k in first
+            }
+        )
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", default="cut3r_224_linear")
+    p.add_argument("--size", default="224x224", help="HxW")
+    p.add_argument("--views", type=int, default=2)
+    p.add_argument("--batch", type=int, default=1)
+    p.add_argument("--threads", type=int, nargs="+", default=[2])
+    p.add_argument("--head-batch", type=int, nargs="+", default=[64], help="CUT3R.max_head_batch values")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--freeze", default="encoder", choices=["none", "encoder", "backbone"])
+    p.add_argument("--variants", nargs="+", default=["cut3r", "KPD"], choices=["cut3r", "none", "KPD"])
+    p.add_argument("--json", type=Path, default=Path("benchmarks/results/bench_train.json"))
+    args = p.parse_args()
+    h, w = (int(x) for x in args.size.split("x"))
+    batch = _batch(args.views, h, w, args.batch)
+    torch.manual_seed(0)
+    plain = gcut3r.create_model(args.preset)
+    paper = plain.config.dec_depth >= 4
+    guidance = gcut3r.GuidanceConfig() if paper else gcut3r.GuidanceConfig(num_heads=2, depth=3, taps=(0, 1, 2, 3))
+    guided = gcut3r.GCUT3R(plain.config, guidance)
+    guided.load_state_dict(plain.state_dict(), strict=False)
+    loss_fn = CUT3RLoss()
+    setups = {}
+    for v in args.variants:
+        model = plain if v == "cut3r" else guided
+        counts = apply_freeze(model, args.freeze)
+        opt = torch.optim.AdamW([q for q in model.parameters() if q.requires_grad], lr=1e-5)
+        views = batch
+        if v == "KPD":
+            sampler = PriorSampler(dict(guided.guidance.modalities), PriorSampling(simulate=False))
+            combos = [["KPD"] * args.batch for _ in batch]
+            views, _ = sampler.apply(batch, torch.Generator().manual_seed(0), combos=combos)
+        setups[v] = (model.train(), opt, views, counts)
+    settings = list(itertools.product(args.variants, args.threads, args.head_batch))
+
+    def step(setting: tuple[str, int, int]) -> float:
+        v, threads, head_batch = setting
+        model, opt, views, _ = setups[v]
+        torch.set_num_threads(threads)
+        model.max_head_batch = head_batch
+        t0 = time.perf_counter()
+        opt.zero_grad(set_to_none=True)
+        loss, _ = loss_fn(views, model.forward_sequence(views, mode="batched"))
+        loss.backward()
+        opt.step()
+        return time.perf_counter() - t0
+
+    times: dict[tuple, list[float]] = {s: [] for s in settings}
+    rss: dict[tuple, float] = {}
+    for s in settings:
+        step(s)
+        rss[s] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    for _ in range(args.repeats):
+        for s in settings:
+            times[s].append(step(s))
+    base = statistics.median(times[settings[0]])
+    rows = []
+    print(f"\n{args.preset} {h}x{w}, {args.views} views, batch {args.batch}, freeze={args.freeze}, fp32")
+    print("| variant | threads | head batch | trainable params (M) | s/step | x first | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|")
+    for s in settings:
+        v, threads, head_batch = s
+        med = statistics.median(times[s])
+        trainable = sum(q.numel() for q in setups[v][0].parameters() if q.requires_grad)
+        rows.append(
+            dict(
+                variant=v,
+                threads=threads,
+                head_batch=head_batch,
+                s_per_step=med,
+                runs=times[s],
+                ratio=med / base,
+                peak_rss_mb=rss[s],
+                trainable=trainable,
+            )
+        )
+        print(
+            f"| {v} | {threads} | {head_batch} | {trainable / 1e6:.2f} | {med:.3f} | {med / base:.2f} | {rss[s]:.0f} |"
+        )
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"torch": torch.__version__, "machine": platform.machine(), "argv": vars(args) | {"json": str(args.json)}}
+    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

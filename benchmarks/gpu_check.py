@@ -1,0 +1,146 @@
+"""GPU check (run by ``benchmarks/gpu_check.sh`` on a lent accelerator, < 5 minutes).
+
+1. Parity of the tiny official fixture (``tests/fixtures/tiny_dpt``) on the GPU: fp32 (TF32 off)
+   must match the official CPU recordings within 1e-4; bf16 autocast is reported (max |diff| and
+   relative error of the point maps), not asserted.
+2. Throughput at 512 (``cut3r_512_dpt`` random weights, 384 x 512, bf16 autocast, streaming
+   ``model.step`` as ``gcut3r reconstruct`` runs it): plain CUT3R, G-CUT3R without priors and with
+   all three priors, timed in alternation -> frames/s and the ratio to CUT3R.
+
+Writes ``benchmarks/results/gpu_check.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import gcut3r
+from gcut3r.synthetic_views import synthetic_views
+
+FIXTURE = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "tiny_dpt"
+KEYS = ["pts3d_in_self_view", "conf_self", "pts3d_in_other_view", "conf", "camera_pose", "rgb"]
+CASES = [("images", "batched", "forward"), ("raymap", "batched", "forward"), ("portrait", "batched", "forward")]
+
+
+def _views(data: np.lib.npyio.NpzFile, device: str) -> list[dict]:
+    per_view: dict[int, dict] = {}
+    for key in data.files:
+        parts = key.split("/")
+        if parts[0] != "in" or data[key].dtype.kind in "US":
+            continue
+        per_view.setdefault(int(parts[1][1:]), {})[parts[2]] = torch.from_numpy(data[key]).to(device)
+    return [per_view[i] for i in sorted(per_view)]
+
+
+def parity(device: str) -> list[dict]:
+    torch.backends.cuda.matmul.allow_tf32 = False
+    torch.backends.cudnn.allow_tf32 = False
+    model = gcut3r.load_model(FIXTURE / "model.pth").to(device).eval()
+    rows = []
+    for case, mode, prefix in CASES:
+        data = np.load(FIXTURE / f"case_{case}.npz")
+        views = _views(data, device)
+        for precision in ("fp32", "bf16"):
+            with torch.no_grad(), torch.autocast("cuda", dtype=torch.bfloat16, enabled=precision == "bf16"):
+                outs = model.forward_sequence(views, mode=mode)
+            worst, rel = 0.0, 0.0
+            for i, out in enumerate(outs):
+                for key in KEYS:
+                    ref = data[f"{prefix}/v{i}/{key}"].astype(np.float64)
+                    got = out[key].float().cpu().numpy().astype(np.float64)
+                    err = float(np.abs(got - ref).max())
+                    worst = max(worst, err)
+                    if key.startswith("pts3d"):
+                        rel = max(rel, float(np.abs(got - ref).mean() / (np.abs(ref).mean() + 1e-12)))
+            ok = worst <= 1e-4 if precision == "fp32" else None
+            rows.append(dict(case=case, precision=precision, max_abs_diff=worst, pts_mean_rel_err=rel, ok=ok))
+            flag = {True: "PASS", False: "FAIL", None: "info"}[ok]
+            print(f"parity {case:<9} {precision}: max |diff| {worst:.2e}, point-map mean rel err {rel:.2e} [{flag}]")
+    return rows
+
+
+def _prior_views(views: list[dict], with_priors: bool) -> list[dict]:
+    if not with_priors:
+        return views
+    out = []
+    for i, v in enumerate(views):
+        b, _, h, w = v["img"].shape
+        dev = v["img"].device
+        K = torch.tensor([[float(w), 0, (w - 1) / 2], [0, float(w), (h - 1) / 2], [0, 0, 1]], device=dev)
+        T = torch.eye(4, device=dev).expand(b, 4, 4).clone()
+        T[:, 0, 3] = 0.05 * i
+        depth = 1 + torch.rand(b, h, w, generator=torch.Generator().manual_seed(i)).to(dev)
+        priors = {
+            "intrinsics": {"camera_intrinsics": K.expand(b, 3, 3).clone()},
+            "pose": {"camera_pose": T},
+            "depth": {"depthmap": depth},
+        }
+        out.append({**v, "priors": priors})
+    return out
+
+
+def throughput(device: str, frames: int, repeats: int) -> list[dict]:
+    torch.manual_seed(0)
+    plain = gcut3r.create_model("cut3r_512_dpt").to(device).eval()
+    guided = gcut3r.GCUT3R(plain.config, gcut3r.GuidanceConfig()).to(device).eval()
+    guided.load_state_dict(plain.state_dict(), strict=False)
+    seq = [{k: v.to(device) for k, v in view.items()} for view in synthetic_views(frames, height=384, width=512)]
+    variants = {
+        "cut3r": (plain, seq),
+        "none": (guided, seq),
+        "KPD": (guided, _prior_views(seq, True)),
+    }
+
+    def stream(model: torch.nn.Module, views: list[dict]) -> float:
+        torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.bfloat16):
+            state = None
+            for view in views:
+                _, state = model.step(view, state)
+        torch.cuda.synchronize()
+        return len(views) / (time.perf_counter() - t0)
+
+    for model, views in variants.values():
+        stream(model, views[:4])  # warm-up
+    fps: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(repeats):
+        for k, (model, views) in variants.items():
+            fps[k].append(stream(model, views))
+    base = statistics.median(fps["cut3r"])
+    rows = []
+    for k in variants:
+        med = statistics.median(fps[k])
+        rows.append(dict(variant=k, frames_per_s=med, runs=fps[k], time_ratio_vs_cut3r=base / med))
+        print(f"512 DPT 384x512 bf16 streaming, {k:<5}: {med:6.1f} frames/s (time x{base / med:.3f} of CUT3R)")
+    return rows
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--frames", type=int, default=32)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--json", type=Path, default=Path("benchmarks/results/gpu_check.json"))
+    args = p.parse_args()
+    if not torch.cuda.is_available():
+        raise SystemExit("gpu_check: no CUDA device visible")
+    name = torch.cuda.get_device_name(0)
+    print(f"device: {name}, torch {torch.__version__}")
+    result = {"device": name, "torch": torch.__version__, "parity": parity("cuda")}
+    result["throughput"] = throughput("cuda", args.frames, args.repeats)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=1))
+    print(f"wrote {args.json}")
+    if any(r["ok"] is False for r in result["parity"]):
+        raise SystemExit("gpu_check: fp32 parity FAILED")
+
+
+if __name__ == "__main__":
+    main()

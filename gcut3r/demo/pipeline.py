@@ -1,0 +1,259 @@
+"""``gcut3r demo``: the paper's prior ablation in miniature, end to end on a CPU, no download.
+
+1. **Shards.** Render procedural scenes (``datamodules/synthetic``) into WebDataset shards: a training
+   split and a held-out test split (different seeds, so different scenes).
+2. **Fit.** ``gcut3r fit --config recipes/demo.yaml``: the tiny G-CUT3R (all three priors, zero-conv
+   fusion) trained from scratch on random prior subsets, through the same LightningCLI, module
+   and shard loader as the paper recipe.
+3. **Evaluate.** Every held-out sequence once per prior combination with exact ground-truth priors
+   (:mod:`gcut3r.demo.evaluate`): point-map L2 per view index and ATE.
+4. **Report.** The Table-4-shaped table (printed, ``table.md``, ``results.json``), ``ablation.png``
+   and one scene's point clouds without / with all priors and from the ground truth (PLY + a
+   rendered ``scene_preview.png``).
+
+Everything is a function of the seed. The data tools are loaded by module name (like
+``gcut3r shards``): the core library does not import the application packages.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from gcut3r.demo.evaluate import ComboResult, evaluate_combinations
+from gcut3r.demo.report import write_report
+
+DEFAULT_RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "demo.yaml"
+
+
+@dataclass
+class DemoOptions:
+    """What ``gcut3r demo`` runs.
+
+    Args:
+        out: Output directory (shards, logs, checkpoints, table, plot, point clouds).
+        configs: Recipe files, later ones overriding earlier ones (default ``recipes/demo.yaml``;
+            add ``recipes/ablations/demo_fusion_conv.yaml`` for the plain-conv ablation).
+        train_clips: Procedural training clips rendered into shards.
+        test_clips: Held-out clips (the table averages over them).
+        frames: Frames per clip (the recipe samples 4 views with a stride of at most 2).
+        height, width: Rendered image size in pixels (multiples of 16).
+        seed: Seed of the scenes, the training run and the view sampling.
+        max_steps: Override the recipe's ``trainer.max_steps`` (None = the recipe's).
+        threads: Torch threads of the training process. On small models one thread is faster
+            than two (per-op overhead dominates); the loader worker uses the other core.
+        render_workers: Processes rendering the shards.
+        progress: Progress bars.
+        fit_args: Extra ``gcut3r fit`` arguments (``--key=value``), applied last.
+    """
+
+    out: Path = Path("runs/demo")
+    configs: list[Path] = field(default_factory=lambda: [DEFAULT_RECIPE])
+    train_clips: int = 256
+    test_clips: int = 32
+    frames: int = 8
+    height: int = 64
+    width: int = 96
+    seed: int = 0
+    max_steps: int | None = None
+    threads: int = 1
+    render_workers: int = 2
+    progress: bool = True
+    fit_args: list[str] = field(default_factory=list)
+
+
+def _log(msg: str) -> None:
+    print(f"[gcut3r demo] {msg}", flush=True)
+
+
+def make_shards(options: DemoOptions) -> dict[str, Path]:
+    """Render (or reuse, when an identical set exists) the train and held-out shard directories."""
+    shards = importlib.import_module("datamodules.synthetic.shards")
+    dirs = {}
+    for split, clips in (("train", options.train_clips), ("test", options.test_clips)):
+        target = options.out / "shards" / split
+        wanted = {
+            "clips": clips,
+            "frames": options.frames,
+            "size": [options.height, options.width],
+            "seed": options.seed,
+            "split": split,
+        }
+        stamp = target / "demo_stamp.json"
+        if stamp.is_file() and json.loads(stamp.read_text()) == wanted and (target / "index.json").is_file():
+            _log(f"reusing {target} ({clips} clips)")
+        else:
+            t0 = time.perf_counter()
+            _log(f"rendering {clips} {split} clips of {options.frames} frames at {options.height}x{options.width}")
+            shards.write_synthetic_shards(
+                target,
+                clips,
+                split=split,
+                workers=options.render_workers,
+                progress=options.progress,
+                frames=options.frames,
+                height=options.height,
+                width=options.width,
+                seed=options.seed,
+            )
+            stamp.write_text(json.dumps(wanted))
+            _log(f"  -> {target} in {time.perf_counter() - t0:.0f} s")
+        dirs[split] = target
+    return dirs
+
+
+def fit_arguments(options: DemoOptions, dirs: dict[str, Path]) -> list[str]:
+    """The ``gcut3r fit`` command line of the demo's training run."""
+    out = options.out
+    args = ["fit"]
+    for config in options.configs:
+        args += ["--config", str(config)]
+    datasets = [{"name": "synthetic", "urls": str(dirs["train"])}]
+    tests = [{"name": "synthetic_heldout", "urls": str(dirs["test"])}]
+    args += [
+        f"--seed_everything={options.seed}",
+        f"--model.init_args.seed={options.seed}",
+        f"--data.init_args.seed={options.seed}",
+        f"--data.init_args.datasets={json.dumps(datasets)}",
+        f"--data.init_args.val_datasets={json.dumps(tests)}",
+        f"--data.init_args.test_datasets={json.dumps(tests)}",
+        f"--data.init_args.resolutions=[[{options.width}, {options.height}]]",
+        f"--trainer.default_root_dir={out}",
+        f"--trainer.logger.init_args.save_dir={out}",
+        f"--trainer.callbacks.dirpath={out / 'checkpoints'}",  # the recipe's (last) ModelCheckpoint
+        f"--trainer.enable_progress_bar={str(options.progress).lower()}",
+    ]
+    if options.max_steps is not None:
+        args.append(f"--trainer.max_steps={options.max_steps}")
+    return args + list(options.fit_args)
+
+
+def export_scene(out: Path, views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], name: str) -> None:
+    """Point cloud (first camera's frame) of sample 0 as ``scene_<name>.ply``; ``name == "gt"``
+    writes the ground truth. Also keeps the arrays for :func:`scene_preview`."""
+    write_point_cloud = importlib.import_module("gcut3r.inference.exports").write_point_cloud
+    first = torch.linalg.inv(views[0]["camera_pose"][0].double())
+    pts, cols = [], []
+    for v, p in zip(views, preds, strict=True):
+        valid = v["valid_mask"][0].bool().numpy()
+        if name == "gt":
+            world = v["pts3d"][0].double()
+            x = (world @ first[:3, :3].T + first[:3, 3]).float().numpy()
+        else:
+            x = p["pts3d_in_other_view"][0].float().numpy()
+        rgb = ((v["img"][0].permute(1, 2, 0).float().numpy() + 1) * 127.5).clip(0, 255).astype(np.uint8)
+        pts.append(x[valid])
+        cols.append(rgb[valid])
+    points, colors = np.concatenate(pts), np.concatenate(cols)
+    write_point_cloud(out / f"scene_{name}.ply", points, colors)
+    np.savez(out / f".scene_{name}.npz", points=points, colors=colors)
+
+
+def scene_preview(out: Path, names: Sequence[str], c2w: np.ndarray) -> Path:
+    """Side-by-side renders of the exported clouds (same camera path: the GT one)."""
+    import cv2
+
+    from gcut3r.inference.preview import render_preview
+
+    panels = []
+    for name in names:
+        data = np.load(out / f".scene_{name}.npz")
+        img = render_preview(data["points"], data["colors"], c2w, size=(480, 360))
+        cv2.putText(img, name, (12, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 2, cv2.LINE_AA)
+        panels.append(img)
+        (out / f".scene_{name}.npz").unlink()
+    path = out / "scene_preview.png"
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(panels, axis=1), cv2.COLOR_RGB2BGR))
+    return path
+
+
+def run_demo(options: DemoOptions) -> list[ComboResult]:
+    """Shards -> fit -> per-combination evaluation -> report. Returns the table rows."""
+    from lightning.pytorch import seed_everything
+
+    from gcut3r.guidance.model import GCUT3R
+    from gcut3r.train.cli import run as run_cli
+    from gcut3r.train.priors import PriorSampler, PriorSampling, all_combinations
+
+    t_start = time.perf_counter()
+    if options.height % 16 or options.width % 16:
+        raise ValueError(f"demo image size must be multiples of 16, got {options.height}x{options.width}")
+    for config in options.configs:
+        if not Path(config).is_file():
+            raise FileNotFoundError(f"demo recipe {config} does not exist (default: {DEFAULT_RECIPE})")
+    options.out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(options.threads)
+    dirs = make_shards(options)
+
+    args = fit_arguments(options, dirs)
+    _log("training: gcut3r " + " ".join(args))
+    t_fit = time.perf_counter()
+    cli = run_cli(args)
+    fit_s = time.perf_counter() - t_fit
+    module = cli.model
+    model = module.model.eval()
+    if not isinstance(model, GCUT3R):
+        raise ValueError("the demo recipe must train a G-CUT3R model (model.init_args.guidance set)")
+    _log(f"trained {cli.trainer.global_step} steps in {fit_s:.0f} s")
+
+    names = list(model.guidance.modalities)
+    combos = all_combinations(names)
+    sampler = PriorSampler(dict(model.guidance.modalities), PriorSampling(simulate=False))
+    seed_everything(options.seed, verbose=False)
+    scene = {"c2w": None}
+
+    def keep_scene(index: int, key: str, views: list, preds: list) -> None:
+        if index != 0:
+            return
+        if key == "none":
+            export_scene(options.out, views, preds, "gt")
+            first = torch.linalg.inv(views[0]["camera_pose"][0].double())
+            scene["c2w"] = np.stack([(first @ v["camera_pose"][0].double()).numpy() for v in views])
+        if key in ("none", combos[-1]):
+            export_scene(options.out, views, preds, "none" if key == "none" else "all_priors")
+
+    loader = cli.datamodule.test_dataloader()
+    progress = None
+    if options.progress:
+        from tqdm import tqdm
+
+        def progress(batches: Iterable) -> Iterable:
+            return tqdm(batches, desc=f"evaluating {len(combos)} prior combinations", unit="batch")
+
+    t_eval = time.perf_counter()
+    results = evaluate_combinations(model, loader, sampler, combos, progress=progress, on_prediction=keep_scene)
+    eval_s = time.perf_counter() - t_eval
+    preview = scene_preview(options.out, ["none", "all_priors", "gt"], scene["c2w"])
+
+    fusion = model.guidance_config.fusion
+    title = f"tiny G-CUT3R ({fusion} fusion), {cli.trainer.global_step} steps, synthetic held-out scenes"
+    meta = {
+        "configs": [str(c) for c in options.configs],
+        "seed": options.seed,
+        "steps": int(cli.trainer.global_step),
+        "fusion": fusion,
+        "train_clips": options.train_clips,
+        "test_clips": options.test_clips,
+        "fit_seconds": round(fit_s, 1),
+        "eval_seconds": round(eval_s, 1),
+        "total_seconds": round(time.perf_counter() - t_start, 1),
+    }
+    table = write_report(options.out, results, meta, title)
+    print()
+    print(table)
+    print()
+    base = next(r for r in results if r.key == "none")
+    best = next(r for r in results if r.key == combos[-1])
+    drop = 100 * (1 - best.mean_l2 / base.mean_l2)
+    _log(f"all priors vs none: mean L2 {base.mean_l2:.3f} -> {best.mean_l2:.3f} ({drop:.0f} % lower)")
+    _log(f"wrote {options.out}/table.md, results.json, ablation.png, {preview.name}, scene_*.ply")
+    _log(f"total {meta['total_seconds']:.0f} s (fit {fit_s:.0f} s, evaluation {eval_s:.0f} s)")
+    return results
