@@ -17,9 +17,11 @@ import json
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from bench_forward import _prior_views  # the same synthetic priors as the CPU overhead benchmark
 
 import gcut3r
 from gcut3r.synthetic_views import synthetic_views
@@ -66,24 +68,13 @@ def parity(device: str) -> list[dict]:
     return rows
 
 
-def _prior_views(views: list[dict], with_priors: bool) -> list[dict]:
-    if not with_priors:
-        return views
-    out = []
-    for i, v in enumerate(views):
-        b, _, h, w = v["img"].shape
-        dev = v["img"].device
-        K = torch.tensor([[float(w), 0, (w - 1) / 2], [0, float(w), (h - 1) / 2], [0, 0, 1]], device=dev)
-        T = torch.eye(4, device=dev).expand(b, 4, 4).clone()
-        T[:, 0, 3] = 0.05 * i
-        depth = 1 + torch.rand(b, h, w, generator=torch.Generator().manual_seed(i)).to(dev)
-        priors = {
-            "intrinsics": {"camera_intrinsics": K.expand(b, 3, 3).clone()},
-            "pose": {"camera_pose": T},
-            "depth": {"depthmap": depth},
-        }
-        out.append({**v, "priors": priors})
-    return out
+def _to(x: Any, device: str) -> Any:
+    """Move the tensors of (nested) view dicts to ``device``."""
+    if isinstance(x, torch.Tensor):
+        return x.to(device)
+    if isinstance(x, dict):
+        return {k: _to(v, device) for k, v in x.items()}
+    return x
 
 
 def throughput(device: str, frames: int, repeats: int) -> list[dict]:
@@ -91,11 +82,11 @@ def throughput(device: str, frames: int, repeats: int) -> list[dict]:
     plain = gcut3r.create_model("cut3r_512_dpt").to(device).eval()
     guided = gcut3r.GCUT3R(plain.config, gcut3r.GuidanceConfig()).to(device).eval()
     guided.load_state_dict(plain.state_dict(), strict=False)
-    seq = [{k: v.to(device) for k, v in view.items()} for view in synthetic_views(frames, height=384, width=512)]
+    seq = synthetic_views(frames, height=384, width=512)
     variants = {
-        "cut3r": (plain, seq),
-        "none": (guided, seq),
-        "KPD": (guided, _prior_views(seq, True)),
+        "cut3r": (plain, [_to(v, device) for v in seq]),
+        "none": (guided, [_to(v, device) for v in seq]),
+        "KPD": (guided, [_to(v, device) for v in _prior_views(seq, "KPD")]),
     }
 
     def stream(model: torch.nn.Module, views: list[dict]) -> float:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import importlib
 import json
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from gcut3r.demo.evaluate import ComboResult, evaluate_combinations
+from gcut3r.demo.evaluate import ComboResult, evaluate_combinations, gt_c2w_in_first
 from gcut3r.demo.report import write_report
 
 DEFAULT_RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "demo.yaml"
@@ -136,10 +136,13 @@ def fit_arguments(options: DemoOptions, dirs: dict[str, Path]) -> list[str]:
     return args + list(options.fit_args)
 
 
-def export_scene(out: Path, views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], name: str) -> None:
+def export_scene(
+    out: Path, views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], name: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Point cloud (first camera's frame) of sample 0 as ``scene_<name>.ply``; ``name == "gt"``
-    writes the ground truth. Also keeps the arrays for :func:`scene_preview`."""
-    write_point_cloud = importlib.import_module("gcut3r.inference.exports").write_point_cloud
+    writes the ground truth. Returns the (N, 3) points and (N, 3) uint8 colours."""
+    from gcut3r.inference.exports import write_point_cloud
+
     first = torch.linalg.inv(views[0]["camera_pose"][0].double())
     pts, cols = [], []
     for v, p in zip(views, preds, strict=True):
@@ -154,22 +157,21 @@ def export_scene(out: Path, views: list[dict[str, Any]], preds: list[dict[str, t
         cols.append(rgb[valid])
     points, colors = np.concatenate(pts), np.concatenate(cols)
     write_point_cloud(out / f"scene_{name}.ply", points, colors)
-    np.savez(out / f".scene_{name}.npz", points=points, colors=colors)
+    return points, colors
 
 
-def scene_preview(out: Path, names: Sequence[str], c2w: np.ndarray) -> Path:
-    """Side-by-side renders of the exported clouds (same camera path: the GT one)."""
+def scene_preview(out: Path, clouds: dict[str, tuple[np.ndarray, np.ndarray]], c2w: np.ndarray) -> Path:
+    """Side-by-side renders of the exported clouds {name: (points, colours)}, all with the GT
+    camera path ``c2w`` (V, 4, 4)."""
     import cv2
 
     from gcut3r.inference.preview import render_preview
 
     panels = []
-    for name in names:
-        data = np.load(out / f".scene_{name}.npz")
-        img = render_preview(data["points"], data["colors"], c2w, size=(480, 360))
+    for name, (points, colors) in clouds.items():
+        img = render_preview(points, colors, c2w, size=(480, 360))
         cv2.putText(img, name, (12, 30), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 2, cv2.LINE_AA)
         panels.append(img)
-        (out / f".scene_{name}.npz").unlink()
     path = out / "scene_preview.png"
     cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(panels, axis=1), cv2.COLOR_RGB2BGR))
     return path
@@ -208,17 +210,18 @@ def run_demo(options: DemoOptions) -> list[ComboResult]:
     combos = all_combinations(names)
     sampler = PriorSampler(dict(model.guidance.modalities), PriorSampling(simulate=False))
     seed_everything(options.seed, verbose=False)
-    scene = {"c2w": None}
+    clouds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    scene_c2w: list[np.ndarray] = []
 
     def keep_scene(index: int, key: str, views: list, preds: list) -> None:
         if index != 0:
             return
         if key == "none":
-            export_scene(options.out, views, preds, "gt")
-            first = torch.linalg.inv(views[0]["camera_pose"][0].double())
-            scene["c2w"] = np.stack([(first @ v["camera_pose"][0].double()).numpy() for v in views])
-        if key in ("none", combos[-1]):
-            export_scene(options.out, views, preds, "none" if key == "none" else "all_priors")
+            clouds["none"] = export_scene(options.out, views, preds, "none")
+            scene_c2w.append(gt_c2w_in_first(views)[0].double().numpy())
+        if key == combos[-1]:
+            clouds["all_priors"] = export_scene(options.out, views, preds, "all_priors")
+            clouds["gt"] = export_scene(options.out, views, preds, "gt")
 
     loader = cli.datamodule.test_dataloader()
     progress = None
@@ -231,7 +234,7 @@ def run_demo(options: DemoOptions) -> list[ComboResult]:
     t_eval = time.perf_counter()
     results = evaluate_combinations(model, loader, sampler, combos, progress=progress, on_prediction=keep_scene)
     eval_s = time.perf_counter() - t_eval
-    preview = scene_preview(options.out, ["none", "all_priors", "gt"], scene["c2w"])
+    preview = scene_preview(options.out, clouds, scene_c2w[0])
 
     fusion = model.guidance_config.fusion
     title = f"tiny G-CUT3R ({fusion} fusion), {cli.trainer.global_step} steps, synthetic held-out scenes"
