@@ -31,8 +31,8 @@ lint: $(STAMP)
 
 # the CPU benchmark suite behind the README's Performance section (~40 min on 2 cores)
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_224_linear --views 2 --threads 1 2 --priors cut3r none K P D KPD
-	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_512_dpt --views 2 --threads 2 --priors cut3r none K P D KPD --json benchmarks/results/bench_forward_512.json
+	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_224_linear --views 2 --threads 1 2 --priors cut3r none K P D KPD --repeats 3
+	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_512_dpt --views 2 --threads 2 --priors cut3r none K P D KPD --repeats 2 --json benchmarks/results/bench_forward_512.json
 	$(BIN)/python benchmarks/bench_train.py
 	$(BIN)/python benchmarks/bench_train.py --preset cut3r_tiny_dpt --size 64x96 --views 4 --batch 4 --freeze none --threads 1 2 --head-batch 1 64 --variants KPD --json benchmarks/results/bench_train_tiny.json
 	$(BIN)/python benchmarks/bench_memory.py --presets cut3r_tiny_dpt --threads 1

@@ -11,6 +11,13 @@ cost), one prior (``K``, ``P``, ``D``) or several (``KPD``), and reports each as
 by median and by minimum over the repeats (the minimum is the robust statistic on a shared,
 noisy machine: interference only ever adds time).
 
+Because separate runs on a shared host can differ by more than the effect, the guided runs also
+time, inside the same forward pass, the guidance module itself (``GCUT3R.guidance``: prior
+validation, encodings, conv stems, prior ViTs, ZeroConvs; hooks around its ``forward``). Its
+share ``guidance / (total - guidance)`` is the overhead measured in one run, immune to the
+machine's state changing between runs; the only guided work outside it is the addition of the
+residuals to the image tokens (B x N x D adds per tap).
+
 For each preset and thread count the precisions are timed in alternation (after one warm-up
 each), so their ratio comes from one run on the same machine state; the per-frame time is the
 median over ``--repeats`` sequences divided by the number of views.
@@ -39,6 +46,27 @@ def _run(model: gcut3r.CUT3R, seq: list, mode: str, precision: str) -> float:
         t0 = time.perf_counter()
         model.forward_sequence(seq, mode=mode)
         return (time.perf_counter() - t0) / len(seq)
+
+
+class _ModuleTimer:
+    """Wall time spent inside ``module.forward`` (summed over calls), via forward hooks."""
+
+    def __init__(self, module: torch.nn.Module) -> None:
+        self.total = 0.0
+        self._start = 0.0
+        module.register_forward_pre_hook(self._pre)
+        module.register_forward_hook(self._post)
+
+    def _pre(self, *_: object) -> None:
+        self._start = time.perf_counter()
+
+    def _post(self, *_: object) -> None:
+        self.total += time.perf_counter() - self._start
+
+    def take(self) -> float:
+        """Seconds accumulated since the last call."""
+        total, self.total = self.total, 0.0
+        return total
 
 
 def bench_preset(preset: str, size: tuple[int, int], args: argparse.Namespace) -> list[dict]:
@@ -107,16 +135,22 @@ def bench_priors(preset: str, size: tuple[int, int], args: argparse.Namespace) -
     guided.load_state_dict(plain.state_dict(), strict=False)
     seq = synthetic_views(args.views, height=size[0], width=size[1])
     variants = {v: (plain if v == "cut3r" else guided, _prior_views(seq, v)) for v in args.priors}
+    timer = _ModuleTimer(guided.guidance)
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
         for p in args.precision:
             times: dict[str, list[float]] = {v: [] for v in variants}
+            shares: dict[str, list[float]] = {v: [] for v in variants}
             for model, views in variants.values():  # warm-up
                 _run(model, views, args.mode, p)
+            timer.take()
             for _ in range(args.repeats):
                 for v, (model, views) in variants.items():
-                    times[v].append(_run(model, views, args.mode, p))
+                    t = _run(model, views, args.mode, p)
+                    g = timer.take() / len(views)
+                    times[v].append(t)
+                    shares[v].append(g / (t - g))
             base = statistics.median(times[next(iter(variants))])
             base_min = min(times[next(iter(variants))])
             for v in variants:
@@ -135,12 +169,15 @@ def bench_priors(preset: str, size: tuple[int, int], args: argparse.Namespace) -
                         all_s_per_frame=times[v],
                         ratio_vs_first=med / base,
                         min_ratio_vs_first=min(times[v]) / base_min,
+                        guidance_share=statistics.median(shares[v]),
+                        all_guidance_shares=shares[v],
                     )
                 )
                 print(
                     f"{preset:<18} {size[0]}x{size[1]} threads={threads} {p} priors={v:<6}: {med:8.3f} s/frame "
                     f"(runs {', '.join(f'{t:.2f}' for t in times[v])}; x{med / base:.3f} of {next(iter(variants))}"
-                    f" by median, x{min(times[v]) / base_min:.3f} by minimum)",
+                    f" by median, x{min(times[v]) / base_min:.3f} by minimum; guidance in-run"
+                    f" +{100 * statistics.median(shares[v]):.1f} %, runs {', '.join(f'{100 * x:.1f}' for x in shares[v])})",
                     flush=True,
                 )
     return rows
@@ -179,13 +216,14 @@ def main() -> None:
         print(f"\ntorch {torch.__version__}, {platform.machine()}, {args.views} views, mode {args.mode}")
         print(
             f"| preset | size | threads | precision | priors | s/frame (median) | x {args.priors[0]} (median) "
-            f"| x {args.priors[0]} (minimum) |"
+            f"| x {args.priors[0]} (minimum) | guidance / rest, in-run (median) |"
         )
-        print("|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(
                 f"| {r['preset']} | {r['size']} | {r['threads']} | {r['precision']} | {r['priors']} "
-                f"| {r['s_per_frame']:.2f} | {r['ratio_vs_first']:.3f} | {r['min_ratio_vs_first']:.3f} |"
+                f"| {r['s_per_frame']:.2f} | {r['ratio_vs_first']:.3f} | {r['min_ratio_vs_first']:.3f} "
+                f"| +{100 * r['guidance_share']:.1f} % |"
             )
         _write(args, rows)
         return
