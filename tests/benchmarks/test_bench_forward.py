@@ -1,8 +1,9 @@
 """The guidance-overhead benchmark runs at tiny size and its in-pass timer measures the guidance.
 
 Timings themselves are never asserted (they belong to the benchmark's tables); what is checked
-is that the script runs end to end, writes its JSON, and that the in-pass share is zero where no
-guidance work exists (plain CUT3R, G-CUT3R without priors) and positive where priors are given.
+is that the script runs end to end, writes its JSON, and that the in-pass share is zero for plain
+CUT3R, near zero for G-CUT3R without priors (only the prior checks run) and clearly positive
+where priors are given.
 """
 
 from __future__ import annotations
