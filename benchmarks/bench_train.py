@@ -13,6 +13,14 @@ each); the reported time is the median. ``--head-batch 1`` runs the heads once p
 official code does), larger values stack the views (``CUT3R.max_head_batch``; same outputs).
 Peak RSS is the process's maximum resident set size after each setting's warm-up (monotonic, so
 read it as an upper bound for the later settings).
+
+On a GPU, the paper recipe's step (its per-GPU batch, bf16 autocast, gradient checkpointing)::
+
+    python benchmarks/bench_train.py --preset cut3r_512_dpt --size 384x512 --views 4 --batch 4 \
+        --device cuda --bf16 --gradient-checkpointing --variants cut3r KPD
+
+GPU steps are synchronised before and after timing; "peak" is then the CUDA allocator's maximum
+memory in MB. GPU-hours of a run = s/step x steps x GPUs / 3600 (``docs/reproducing.md``).
 """
 
 from __future__ import annotations
@@ -67,8 +75,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--freeze", default="encoder", choices=["none", "encoder", "backbone"])
     p.add_argument("--variants", nargs="+", default=["cut3r", "KPD"], choices=["cut3r", "none", "KPD"])
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
+    p.add_argument("--bf16", action="store_true", help="bf16 autocast (the recipes' bf16-mixed)")
+    p.add_argument("--gradient-checkpointing", action="store_true", help="recompute block activations")
     p.add_argument("--json", type=Path, default=Path("benchmarks/results/bench_train.json"))
     args = p.parse_args()
+    device = torch.device(args.device)
+    cuda = device.type == "cuda"
     h, w = (int(x) for x in args.size.split("x"))
     batch = _batch(args.views, h, w, args.batch)
     torch.manual_seed(0)
@@ -81,6 +94,11 @@ def main() -> None:
     )
     guided = gcut3r.GCUT3R(plain.config, guidance)
     guided.load_state_dict(plain.state_dict(), strict=False)
+    plain, guided = plain.to(device), guided.to(device)
+    if args.gradient_checkpointing:
+        plain.set_gradient_checkpointing()
+        guided.set_gradient_checkpointing()
+    batch = [{k: x.to(device) if isinstance(x, torch.Tensor) else x for k, x in view.items()} for view in batch]
     loss_fn = CUT3RLoss()
     setups = {}
     for v in args.variants:
@@ -100,25 +118,41 @@ def main() -> None:
         model, opt, views, _ = setups[v]
         torch.set_num_threads(threads)
         model.max_head_batch = head_batch
+        if cuda:
+            torch.cuda.synchronize(device)
         t0 = time.perf_counter()
         opt.zero_grad(set_to_none=True)
-        loss, _ = loss_fn(views, model.forward_sequence(views, mode="batched"))
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
+            loss, _ = loss_fn(views, model.forward_sequence(views, mode="batched"))
         loss.backward()
         opt.step()
+        if cuda:
+            torch.cuda.synchronize(device)
         return time.perf_counter() - t0
+
+    def peak_mb() -> float:
+        if cuda:
+            return torch.cuda.max_memory_allocated(device) / 2**20
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     times: dict[tuple, list[float]] = {s: [] for s in settings}
     rss: dict[tuple, float] = {}
     for s in settings:
         step(s)
-        rss[s] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        rss[s] = peak_mb()
     for _ in range(args.repeats):
         for s in settings:
             times[s].append(step(s))
     base = statistics.median(times[settings[0]])
     rows = []
-    print(f"\n{args.preset} {h}x{w}, {args.views} views, batch {args.batch}, freeze={args.freeze}, fp32")
-    print("| variant | threads | head batch | trainable params (M) | s/step | x first | peak RSS (MB) |")
+    precision = "bf16 autocast" if args.bf16 else "fp32"
+    where = torch.cuda.get_device_name(device) if cuda else "cpu"
+    print(
+        f"\n{args.preset} {h}x{w}, {args.views} views, batch {args.batch}, freeze={args.freeze}, {precision}, "
+        f"checkpointing={args.gradient_checkpointing}, {where}"
+    )
+    peak = "peak CUDA memory (MB)" if cuda else "peak RSS (MB)"
+    print(f"| variant | threads | head batch | trainable params (M) | s/step | x first | {peak} |")
     print("|---|---|---|---|---|---|---|")
     for s in settings:
         v, threads, head_batch = s
@@ -140,7 +174,12 @@ def main() -> None:
             f"| {v} | {threads} | {head_batch} | {trainable / 1e6:.2f} | {med:.3f} | {med / base:.2f} | {rss[s]:.0f} |"
         )
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"torch": torch.__version__, "machine": platform.machine(), "argv": vars(args) | {"json": str(args.json)}}
+    meta = {
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+        "device": where,
+        "argv": vars(args) | {"json": str(args.json)},
+    }
     args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"\nwrote {args.json}")
 

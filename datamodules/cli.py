@@ -8,7 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 
-def main(argv: Sequence[str]) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``gcut3r shards`` (its verbs and their options)."""
     from datamodules.converters.base import list_converters
 
     parser = argparse.ArgumentParser(prog="gcut3r shards", description=__doc__)
@@ -18,7 +19,12 @@ def main(argv: Sequence[str]) -> int:
     c.add_argument("--root", required=True, help="the dataset's processed root")
     c.add_argument("--out", required=True, help="output directory (shards + index.json)")
     c.add_argument("--split", default="train")
-    c.add_argument("--clip-length", type=int, default=24, help="frames per clip (video datasets)")
+    c.add_argument(
+        "--clip-length",
+        type=int,
+        default=None,
+        help="stored frames per clip (video datasets; default: max(24, 6k + 1))",
+    )
     c.add_argument("--frame-step", type=int, default=None, help="keep every n-th frame (default: max interval / 8)")
     c.add_argument("--samples-per-shard", type=int, default=32)
     c.add_argument("--workers", type=int, default=1)
@@ -38,7 +44,11 @@ def main(argv: Sequence[str]) -> int:
     i = sub.add_parser("info", help="print a shard directory's index (and check it with --verify)")
     i.add_argument("dir")
     i.add_argument("--verify", action="store_true", help="check every listed shard: present, size, SHA-256")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str]) -> int:
+    args = build_parser().parse_args(argv)
     if args.verb == "convert":
         from datamodules.convert import convert
 

@@ -180,10 +180,11 @@ def convert(
     root: str | Path,
     out: str | Path,
     split: str = "train",
-    clip_length: int = 24,
+    clip_length: int | None = None,
     frame_step: int | None = None,
     **kw: Any,
 ) -> dict:
-    """``gcut3r shards convert``: build the converter named ``dataset`` on ``root`` and convert."""
+    """``gcut3r shards convert``: build the converter named ``dataset`` on ``root`` and convert
+    (``clip_length`` / ``frame_step`` None: the converter's defaults, ``datamodules/FORMAT.md``)."""
     converter = get_converter(dataset)(root, split=split, clip_length=clip_length, frame_step=frame_step)
     return convert_clips(converter, out, **kw)

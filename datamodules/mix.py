@@ -5,17 +5,23 @@ drawn with replacement by a generator seeded with (seed, r, w, start), read sequ
 through a shuffle buffer; for every sample a dataset is drawn with probability proportional to
 ``samples_per_epoch x weight``. Each worker builds whole batches at one resolution drawn per batch
 from ``resolutions`` (the first half twice as likely, as the official training), samples
-``num_views`` frames per clip (``datamodules/sampling.py``), crops and resizes them with the
-intrinsics updated and applies one colour jitter per clip (``datamodules/augment.py``). Rank and
-world size come from the trainer, never from the environment, so the split also holds under
-``ddp_spawn``. An epoch is ``sum(samples_per_epoch)`` samples over all ranks.
+``num_views`` frames per clip with the clip's dataset policy (``datamodules/sampling.py``: the
+official per-gap intervals; :class:`DatasetSpec` overrides), decodes only those frames (clips are
+opened with :func:`~datamodules.shards.format.open_clip`, so the shuffle buffer holds encoded
+bytes), crops and resizes them with the intrinsics updated and applies one colour jitter per clip
+(``datamodules/augment.py``). Rank and world size come from the trainer, never from the
+environment, so the split also holds under ``ddp_spawn``. An epoch is ``sum(samples_per_epoch)``
+samples over all ranks.
 
 Validation / test: every sample exactly once across all ranks and workers (each reads the shards
 in order and keeps the samples whose running index is its own modulo R x W), at one resolution,
-with deterministic view sampling, so uneven shard counts neither duplicate samples nor hang.
+with deterministic view sampling (a generator seeded by (seed, clip name): the same views in every
+run, on every rank layout), so uneven shard counts neither duplicate samples nor hang. A spec with
+``consecutive: true`` evaluates views s, s + 1, ..., s + n - 1 (the paper's Table 3).
 
-Unreadable shards and samples with missing fields are skipped and counted; the counts travel
-beside the views (:class:`gcut3r.train.batch.ViewBatch`) and the LightningModule logs them.
+Unreadable shards, samples with missing fields and sampled frames whose pixels do not decode are
+skipped and counted; the counts travel beside the views (:class:`gcut3r.train.batch.ViewBatch`)
+and the LightningModule logs them.
 """
 
 from __future__ import annotations
@@ -35,8 +41,8 @@ import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, default_collate, get_worker_info
 
 from datamodules.augment import RESOLUTIONS_512, JitterParams, crop_resize
-from datamodules.sampling import sample_views
-from datamodules.shards.format import ClipData, SampleError, decode_clip
+from datamodules.sampling import ViewSampling, draw_views, policy_for
+from datamodules.shards.format import ClipData, SampleError, open_clip
 from datamodules.shards.writer import read_index, verify_index
 from datamodules.views import make_views
 from gcut3r.errors import ConfigError, InputError, MissingFileError
@@ -54,9 +60,21 @@ class DatasetSpec:
             or a list of those.
         samples_per_epoch: Samples of this dataset per epoch (paper: 10,000).
         weight: Extra sampling weight (the mix draws in proportion to samples_per_epoch x weight).
-        max_stride: Override the clips' largest frame stride for view sampling.
+        max_stride: Largest gap k between time-consecutive views, in stored frames (the policy's
+            ``max_interval``); null = the policy's, i.e. the clips' ``max_stride`` (the dataset's
+            official maximum interval / the converter's frame_step).
         verify: Also compare every shard's SHA-256 with ``index.json`` at ``setup()`` (reads every
             byte once; sizes, names and presence are always checked).
+        policy: Entry of ``datamodules.sampling.POLICIES`` to sample with (e.g. ``scannet``,
+            ``synthetic`` for the single-stride demo sampler); null = the entry of the clips'
+            ``dataset`` name, or the official defaults for names not in the table.
+        video_prob: Override the probability of a video draw (views in time order; else
+            block-shuffled), in [0, 1].
+        fix_interval_prob: Override the probability that a video draw uses one interval for all gaps.
+        block_shuffle: Override the block size of the shuffle of non-video draws (0 = the whole sequence).
+        consecutive: Views s, s + 1, ..., s + n - 1 in order with s drawn per clip (for validation /
+            test: the paper's Table 3 "four consecutive views" on held-out Waymo and ScanNet++);
+            overrides the interval settings. Same as ``max_stride: 1`` with ``video_prob: 1``.
     """
 
     name: str
@@ -65,6 +83,25 @@ class DatasetSpec:
     weight: float = 1.0
     max_stride: int | None = None
     verify: bool = False
+    policy: str | None = None
+    video_prob: float | None = None
+    fix_interval_prob: float | None = None
+    block_shuffle: int | None = None
+    consecutive: bool = False
+
+    def sampling(self, dataset: str) -> ViewSampling:
+        """The view-sampling policy of this spec's clips named ``dataset`` (table entry + overrides).
+
+        Raises:
+            ConfigError: an unknown ``policy`` or an override out of range (naming it).
+        """
+        out = policy_for(dataset, self.policy).replace(
+            max_interval=self.max_stride,
+            video_prob=self.video_prob,
+            fix_interval_prob=self.fix_interval_prob,
+            block_shuffle=self.block_shuffle,
+        )
+        return out.replace(method="consecutive") if self.consecutive else out
 
 
 _HOW_TO_WRITE = (
@@ -134,8 +171,10 @@ def _samples(urls: list[str], counter: _Counter) -> Iterator[dict[str, bytes]]:
 
 
 def _decode(sample: dict[str, bytes], counter: _Counter) -> ClipData | None:
+    """The clip of a sample with its frames decoded on access, or None (counted) when its header
+    checks fail."""
     try:
-        return decode_clip(sample)
+        return open_clip(sample)
     except (SampleError, KeyError, ValueError, OSError) as err:
         counter.skip(err)
         return None
@@ -148,16 +187,25 @@ def views_from_clip(
     resolution: tuple[int, int],
     aug_crop: int,
     jitter: bool,
-    max_stride: int | None = None,
+    sampling: ViewSampling | None = None,
 ) -> list[dict[str, Any]]:
-    """Training views of one clip at ``resolution`` (W, H)."""
-    idx = sample_views(clip, num_views, rng, max_stride)
+    """Training views of one clip at ``resolution`` (W, H); only the sampled frames are decoded.
+
+    Args:
+        sampling: The view-sampling policy (None: the table entry of ``clip.dataset``).
+
+    Raises:
+        SampleError: a sampled frame does not decode (callers skip and count the clip).
+    """
+    draw = draw_views(clip, num_views, rng, sampling)
+    idx = draw.indices
     params = JitterParams.draw(rng) if jitter else None
     images, depth, sky, Ks = [], [], [], []
     for i in idx:
-        s = clip.sky[i] if clip.sky is not None else np.zeros(clip.depth[i].shape, bool)
+        d0 = clip.depth[i]
+        s = clip.sky[i] if clip.sky is not None else np.zeros(d0.shape, bool)
         enlarge = int(rng.integers(0, aug_crop)) if aug_crop > 0 else 0
-        img, d, s2, K = crop_resize(clip.images[i], clip.depth[i], s, clip.intrinsics[i], resolution, enlarge)
+        img, d, s2, K = crop_resize(clip.images[i], d0, s, clip.intrinsics[i], resolution, enlarge)
         images.append(params.apply(img) if params is not None else img)
         depth.append(d)
         sky.append(s2)
@@ -169,11 +217,27 @@ def views_from_clip(
         clip.c2w[idx],
         np.stack(sky),
         is_metric=clip.is_metric,
-        is_video=clip.is_video,
+        is_video=draw.ordered,
         dataset=clip.dataset,
         label=clip.clip,
         instances=[clip.frame_ids[i] for i in idx],
     )
+
+
+#: Clips of one dataset in a row whose sampled frames fail to decode before training stops.
+_MAX_BAD_CLIPS = 100
+
+
+class _Policies:
+    """``specs[d].sampling(dataset)``, built once per (d, dataset) name."""
+
+    def __init__(self, specs: list[DatasetSpec]) -> None:
+        self.specs, self.cache = specs, {}
+
+    def __call__(self, d: int, dataset: str) -> ViewSampling:
+        if (d, dataset) not in self.cache:
+            self.cache[d, dataset] = self.specs[d].sampling(dataset)
+        return self.cache[d, dataset]
 
 
 def _with_stats(views: list[dict[str, Any]], worker: int, counter: _Counter) -> ViewBatch:
@@ -190,6 +254,7 @@ class MixStream(IterableDataset):
         self.rank, self.world = rank, world
         self.start = 0
         self.start_fn = None
+        self.policies = _Policies(specs)
         weights = np.array([s.samples_per_epoch * s.weight for s in specs], dtype=np.float64)
         self.probs = weights / weights.sum()
 
@@ -239,19 +304,32 @@ class MixStream(IterableDataset):
             items = []
             for _ in range(self.cfg["batch_size"]):
                 d = int(nrng.choice(len(self.specs), p=self.probs))
-                clip = next(streams[d])
-                items.append(
-                    views_from_clip(
-                        clip,
-                        nrng,
-                        self.cfg["num_views"],
-                        res,
-                        self.cfg["aug_crop"],
-                        self.cfg["color_jitter"],
-                        self.specs[d].max_stride,
-                    )
-                )
+                items.append(self._views(d, streams[d], nrng, res, counter))
             yield _with_stats(default_collate(items), wid, counter)
+
+    def _views(
+        self, d: int, stream: Iterator[ClipData], rng: np.random.Generator, res: tuple[int, int], counter: _Counter
+    ) -> list[dict[str, Any]]:
+        """The views of the next clip of dataset ``d`` whose sampled frames decode (others are counted)."""
+        for _ in range(_MAX_BAD_CLIPS):
+            clip = next(stream)
+            try:
+                return views_from_clip(
+                    clip,
+                    rng,
+                    self.cfg["num_views"],
+                    res,
+                    self.cfg["aug_crop"],
+                    self.cfg["color_jitter"],
+                    self.policies(d, clip.dataset),
+                )
+            except SampleError as err:
+                counter.skip(err)
+        spec = self.specs[d]
+        raise InputError(
+            f"dataset {spec.name!r} ({spec.urls}): the sampled frames of {_MAX_BAD_CLIPS} clips in a row do not decode "
+            f"(first problems: {'; '.join(counter.reasons)}); rewrite the shards with `gcut3r shards convert`"
+        )
 
 
 class EvalStream(IterableDataset):
@@ -268,8 +346,9 @@ class EvalStream(IterableDataset):
         wid, workers = (info.id, info.num_workers) if info is not None else (0, 1)
         slot, slots = self.rank * workers + wid, self.world * workers
         counter = _Counter()
+        policies = _Policies(self.specs)
         items, running, reported = [], 0, 0
-        for d, spec in enumerate(self.specs):
+        for d in range(len(self.specs)):
             for sample in _samples(self.urls[d], counter):
                 mine = running % slots == slot
                 running += 1
@@ -279,11 +358,21 @@ class EvalStream(IterableDataset):
                 if clip is None:
                     continue
                 rng = np.random.default_rng(_seed(self.cfg["seed"], clip.clip))
-                items.append(
-                    views_from_clip(
-                        clip, rng, self.cfg["num_views"], self.cfg["val_resolution"], 0, False, spec.max_stride
+                try:
+                    items.append(
+                        views_from_clip(
+                            clip,
+                            rng,
+                            self.cfg["num_views"],
+                            self.cfg["val_resolution"],
+                            0,
+                            False,
+                            policies(d, clip.dataset),
+                        )
                     )
-                )
+                except SampleError as err:
+                    counter.skip(err)
+                    continue
                 if len(items) == self.cfg["batch_size"]:
                     yield _with_stats(default_collate(items), wid, counter)
                     reported, items = counter.skipped, []
@@ -339,6 +428,12 @@ class MixDataModule(pl.LightningDataModule):
         if not datasets:
             raise ConfigError("data.init_args.datasets is empty; list at least one shard dataset")
         self.specs = {"train": list(datasets), "val": list(val_datasets or []), "test": list(test_datasets or [])}
+        for split, key in (("train", "datasets"), ("val", "val_datasets"), ("test", "test_datasets")):
+            for i, spec in enumerate(self.specs[split]):
+                try:
+                    spec.sampling("")  # the overrides are checked now, not in a loader worker
+                except ConfigError as err:
+                    raise ConfigError(f"data.init_args.{key}[{i}] ({spec.name}): {err}") from None
         resolutions = [tuple(r) for r in (resolutions or RESOLUTIONS_512)]
         bad = [r for r in resolutions if r[0] % 16 or r[1] % 16]
         if bad:

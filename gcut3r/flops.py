@@ -190,11 +190,14 @@ def _guidance_flops(model: CUT3R, h: int, w: int, priors: Sequence[str]) -> dict
         m = guidance.modalities[name]
         own = 0 if cfg.shared_encoder else sum(block_flops(b, n) for b in m.blocks[:used_blocks])
         encode = m.encoding_flops(h * model.config.patch_size, w * model.config.patch_size, present)
-        out[f"guidance/{name}"] = encode + _conv(m.stem, h, w) + own
+        pre = 0
+        if m.pre_conv is not None:
+            p = model.config.patch_size
+            pre = _conv(m.pre_conv[0], h * p, w * p)
+        out[f"guidance/{name}"] = encode + pre + _conv(m.stem, h, w) + own
+    convs = guidance.zero_convs  # one per tap, or one shared by every tap
     fusion = sum(
-        _linear(zc, n)
-        for zc, t in zip(guidance.zero_convs, taps, strict=True)
-        if any(guidance._feeds(m, t) for m in priors)
+        _linear(convs[k % len(convs)], n) for k, t in enumerate(taps) if any(guidance._feeds(m, t) for m in priors)
     )
     if cfg.shared_encoder:
         fusion += sum(block_flops(b, n) for b in guidance.shared_blocks[:used_blocks])

@@ -103,6 +103,7 @@ class DepthModality(Modality):
     inputs = ("depthmap",)
     gt_keys = ("depthmap",)
     in_channels = 2
+    metric = True
     noise = {"rel": "relative std of per-pixel multiplicative depth noise"}
     file_help = "folder of depth maps named like the images (16-bit PNG / .npy / .exr)"
     file_options = {"scale": "metres per unit of 16-bit PNG / integer .npy depth (default 0.001 = mm)"}
@@ -124,6 +125,7 @@ class DepthModality(Modality):
         if max_depth <= 0:
             raise ConfigError(f"max_depth must be > 0 metres, got {max_depth}")
         super().__init__(**kwargs)
+        self.metric = scale != "frame_max"  # frame_max divides out the scale
         self.scale = scale
         self.max_depth = float(max_depth)
         self.noise_std = noise

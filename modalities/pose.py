@@ -107,6 +107,7 @@ class PoseModality(Modality):
     inputs = ("camera_pose",)
     gt_keys = ("camera_pose",)
     in_channels = 6
+    metric = True
     needs_first_view = True
     noise = {
         "rot_deg": "std in degrees of a rotation error about a random axis, in the camera frame",

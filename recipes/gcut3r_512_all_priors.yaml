@@ -1,6 +1,9 @@
-# G-CUT3R, the paper's setup: one model trained on random subsets of {intrinsics, pose, depth},
-# initialised from the official 512 DPT checkpoint, 4-view sequences, AdamW lr 1e-5 with warm-up +
-# cosine decay, bf16, DDP on 4 GPUs. Every key: `gcut3r fit --help` / the class docstrings.
+# G-CUT3R as the paper writes it: one model trained on random subsets of {intrinsics, pose, depth},
+# initialised from the official 512 DPT checkpoint, 4-view sequences of the 12-dataset mix (10k
+# samples each), AdamW lr 1e-5 with linear warm-up + cosine decay, 4 GPUs. Where the paper is
+# silent the value is our documented choice: recipes/README.md has the table of decisions,
+# recipes/overlays/ the alternatives we believe may be better, docs/reproducing.md the command lines
+# of every table. Every key: `gcut3r fit --help` / the class docstrings.
 #
 # Launch
 #   one node, 4 GPUs:   gcut3r fit --config recipes/gcut3r_512_all_priors.yaml
@@ -25,25 +28,28 @@ model:
   init_args:
     init_checkpoint: checkpoints/cut3r_512_dpt_4_64.pth   # the official release (bring your own)
     guidance: guidance/paper.yaml                            # K, P, D; 4-block ViTs; zero-conv x 5 taps
-    freeze: encoder                                          # as the official fine-tuning
+    freeze: encoder                                          # choice: as the official fine-tuning (paper silent)
     priors:
-      probabilities: null          # the 8 combinations of {K, P, D} equally likely
-      per_view: false              # one combination per sample (true: per view)
-      simulate: true               # noisy priors from ground truth (modality.simulate)
+      probabilities: null          # paper: random subsets; choice: the 8 combinations of {K, P, D} equally likely
+      per_view: false              # choice: one combination per sample (true: per view)
+      simulate: true               # choice: noisy priors from GT (levels: modality docs; overlays/exact_priors.yaml)
+      non_metric: drop             # choice: no pose / depth prior on non-metric datasets, as CUT3R's pose inputs
+    loss:
+      rgb_weight: 0.0              # paper: L_point + L_pose; the official criterion's RGB term: overlays/official_rgb_loss.yaml
     optim:
-      lr: 1.0e-5
-      min_lr: 1.0e-6
-      betas: [0.9, 0.95]
-      weight_decay: 0.05
-      warmup: 0.05                 # fraction of max_steps
-    gradient_checkpointing: true
-    mode: batched
+      lr: 1.0e-5                   # paper: AdamW, 1e-5, linear warm-up + cosine decay
+      min_lr: 1.0e-6               # choice: lr / 10, as the official fine-tuning configs
+      betas: [0.9, 0.95]           # choice: the official training's AdamW betas
+      weight_decay: 0.05           # choice: official
+      warmup: 0.05                 # choice: fraction of max_steps (official: 0.5 of 10 epochs)
+    gradient_checkpointing: true   # speed/memory only: the same numbers
+    mode: batched                  # the official training forward
     val_prior_sets: [none, K, P, D, KP, KD, PD, KPD]
     log_images_every_n_steps: 500
 data:
   class_path: datamodules.mix.MixDataModule
   init_args:
-    datasets:
+    datasets:                      # paper: these 12, 10,000 samples each per epoch
       - {name: scannet, urls: shards/scannet, samples_per_epoch: 10000}
       - {name: scannetpp, urls: shards/scannetpp, samples_per_epoch: 10000}
       - {name: arkitscenes, urls: shards/arkitscenes, samples_per_epoch: 10000}
@@ -56,37 +62,36 @@ data:
       - {name: tartanair, urls: shards/tartanair, samples_per_epoch: 10000}
       - {name: blendedmvs, urls: shards/blendedmvs, samples_per_epoch: 10000}
       - {name: hypersim, urls: shards/hypersim, samples_per_epoch: 10000}
-    val_datasets:
+    val_datasets:                  # choice: the paper defines no validation during training
       - {name: scannet, urls: shards_val/scannet}
       - {name: waymo, urls: shards_val/waymo}
-    num_views: 4
+    num_views: 4                   # paper: sequences of four images
     resolutions: [[512, 384], [512, 336], [512, 288], [512, 256], [512, 208], [512, 144], [384, 512], [336, 512], [288, 512], [256, 512]]
     val_resolution: [512, 384]
-    aug_crop: 16
-    color_jitter: true
-    batch_size: 4                  # per GPU
+    aug_crop: 16                   # official
+    color_jitter: true             # official
+    batch_size: 4                  # choice: per GPU (official fine-tuning: 4, with 4 accumulation steps)
     num_workers: 8
     shuffle_buffer: 64
 trainer:
   accelerator: gpu
-  devices: 4
+  devices: 4                     # paper: four A100s
   strategy: ddp_find_unused_parameters_true   # priors absent from a batch and the ray-map encoder get no gradient (official: find_unused_parameters=True)
-  precision: bf16-mixed
-  max_steps: 300000
+  precision: bf16-mixed          # choice (official: amp)
+  max_steps: 300000               # choice: the paper gives "ten days on four A100s", not steps (docs/reproducing.md)
   accumulate_grad_batches: 1
   gradient_clip_val: 1.0
   val_check_interval: 5000
   check_val_every_n_epoch: null
   limit_val_batches: 64
   log_every_n_steps: 50
-  default_root_dir: runs/gcut3r_512
+  default_root_dir: runs/gcut3r_512  # every output of the run: an overlay that sets only this moves them all
   logger:
     - class_path: gcut3r.train.loggers.WandbLogger   # online with a W&B key, offline otherwise
-      init_args: {project: gcut3r, name: gcut3r_512_all_priors, save_dir: runs/gcut3r_512}
-    - class_path: lightning.pytorch.loggers.CSVLogger
-      init_args: {save_dir: runs/gcut3r_512, name: csv}
+      init_args: {project: gcut3r}                   # name, save_dir: from default_root_dir
+    - class_path: gcut3r.train.loggers.CSVLogger     # <default_root_dir>/csv/version_N/metrics.csv
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/gcut3r_512/checkpoints, monitor: val/L2, mode: min, save_top_k: 2, save_last: true, every_n_train_steps: 5000}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # <default_root_dir>/checkpoints
+      init_args: {monitor: val/L2, mode: min, save_top_k: 2, save_last: true, every_n_train_steps: 5000}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}

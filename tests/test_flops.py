@@ -45,8 +45,15 @@ def test_backbone_flops_equal_a_counted_pass(preset):
 
 @pytest.mark.parametrize(
     "kw",
-    [dict(), dict(shared_encoder=True), dict(fusion="pow3r"), dict(taps=(1, 3))],
-    ids=["zeroconv", "shared", "pow3r", "taps"],
+    [
+        dict(),
+        dict(shared_encoder=True),
+        dict(fusion="pow3r"),
+        dict(taps=(1, 3)),
+        dict(zero_conv="shared"),
+        dict(stem_pre_conv=8),
+    ],
+    ids=["zeroconv", "shared", "pow3r", "taps", "one-zeroconv", "pre-conv"],
 )
 @pytest.mark.parametrize("priors", [("depth",), ("intrinsics", "pose", "depth")], ids=["depth", "all"])
 def test_guidance_flops_equal_a_counted_pass(kw, priors):

@@ -3,9 +3,9 @@
 A converter lists the clips of a dataset root cheaply (:meth:`Converter.clips`) and loads one clip
 on demand (:meth:`Converter.load_clip`). Video datasets are cut into clips of ``clip_length``
 frames taken every ``frame_step`` frames (default: an eighth of the dataset's official maximum
-frame interval, so that a clip spans about three official intervals); the view sampler then uses
-strides of 1..``max_stride`` stored frames. Image-collection datasets (MegaDepth sets,
-BlendedMVS scenes) give one unordered clip per set.
+frame interval; clips default to max(24, 6 ``max_stride`` + 1) frames, room for 4 views at twice
+the full per-gap reach); the view sampler then uses gaps of 1..``max_stride`` stored frames.
+Image-collection datasets (MegaDepth sets, BlendedMVS scenes) give one unordered clip per set.
 
 Depth convention of :meth:`Converter.load_frame`: planar z-depth, 0 = invalid, negative = sky.
 """
@@ -63,7 +63,9 @@ class Converter:
     Args:
         root: The processed dataset root (the official preprocessing's output).
         split: ``train`` / ``test`` / ... where the layout has splits.
-        clip_length: Frames per clip of video datasets.
+        clip_length: Stored frames per clip of video datasets (default: max(24, 6 max_stride + 1):
+            room for 4 views at the full per-gap reach of 3 max_stride frames from every start in
+            the first half of the clip, see ``datamodules/FORMAT.md``).
         frame_step: Keep every ``frame_step``-th frame (default: max(1, max_interval // 8)).
     """
 
@@ -75,14 +77,14 @@ class Converter:
     min_frames: ClassVar[int] = 4
 
     def __init__(
-        self, root: str | Path, split: str = "train", clip_length: int = 24, frame_step: int | None = None
+        self, root: str | Path, split: str = "train", clip_length: int | None = None, frame_step: int | None = None
     ) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
             raise MissingFileError(f"--root {str(self.root)!r} is not a directory (the processed {self.name} root)")
         self.split = split
-        self.clip_length = clip_length
         self.frame_step = frame_step or max(1, self.max_interval // 8)
+        self.clip_length = clip_length or max(24, 2 * 3 * self.max_stride + 1)
 
     # ------------------------------------------------------------------ to implement
     def settings(self) -> dict[str, Any]:
@@ -108,9 +110,13 @@ class Converter:
     # ------------------------------------------------------------------ provided
     @property
     def max_stride(self) -> int:
+        """The official maximum interval in stored frames, ceil(max_interval / frame_step) >= 1
+        (written into every clip; the view sampler's k, ``datamodules/sampling.py``)."""
         return max(1, math.ceil(self.max_interval / self.frame_step))
 
     def clips(self) -> list[ClipRef]:
+        """Each scene's frames every ``frame_step``, cut into consecutive clips of ``clip_length``
+        (a last clip under ``min_frames`` is dropped); named ``<scene>/<first original index>``."""
         out = []
         for scene in self.scenes():
             frames = self.frames(scene)[:: self.frame_step]
@@ -144,13 +150,3 @@ class Converter:
             sky=sky if any(s.any() for s in sky) else None,
             max_stride=self.max_stride,
         )
-
-
-# ---------------------------------------------------------------------- shared readers
-# (images and depth maps: gcut3r.io.images)
-def clip_percentile(depth: np.ndarray, q: float = 98.0) -> np.ndarray:
-    """Set depths above the q-th percentile of the valid ones to 0 (official loaders' outlier cut)."""
-    valid = depth > 0
-    if valid.any():
-        depth = np.where(depth > np.percentile(depth[valid], q), 0, depth)
-    return depth

@@ -20,6 +20,9 @@ INDEX = "index.json"
 def write_shard(path: Path, samples: Iterable[dict[str, bytes | str]]) -> dict:
     """Write one tar shard (members ``<key>.<field>``, sorted, mtime 0) to ``path`` atomically.
 
+    POSIX (pax) tar: member names longer than ustar's 100 characters (Waymo segment names, DL3DV
+    hashes) get an extended header; shorter ones are written byte for byte as in ustar.
+
     Returns:
         ``{"file", "samples", "bytes", "sha256"}``.
     """
@@ -27,7 +30,7 @@ def write_shard(path: Path, samples: Iterable[dict[str, bytes | str]]) -> dict:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     count = 0
-    with tarfile.open(tmp, "w", format=tarfile.USTAR_FORMAT) as tar:
+    with tarfile.open(tmp, "w", format=tarfile.PAX_FORMAT) as tar:
         for sample in samples:
             key = sample["__key__"]
             for field in sorted(k for k in sample if not k.startswith("__")):

@@ -1,5 +1,9 @@
 """``gcut3r eval {mv_recon,video_depth,relpose}``: the paper's evaluation suites, one row per prior
-combination (markdown / CSV / JSON tables and matplotlib plots in ``--out``)."""
+combination (markdown / CSV / JSON tables and matplotlib plots in ``--out``).
+
+``--protocol paper|official`` pins benchmarks, sequences, frames, resize, resolution and (video
+depth) alignments to reproduce the paper's or CUT3R's published tables; explicit flags override
+single settings. Protocols, reference numbers and known mismatches: docs/evaluation.md."""
 
 from __future__ import annotations
 
@@ -21,6 +25,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("suite", choices=["mv_recon", "video_depth", "relpose"])
+    p.add_argument(
+        "--protocol",
+        default=None,
+        help="preset to reproduce a published table: paper (G-CUT3R) | official (CUT3R's scripts); "
+        "default: the suite's defaults (docs/evaluation.md lists each preset)",
+    )
     p.add_argument("--data", required=True, help="root of the benchmark folders (e.g. CUT3R's data/)")
     p.add_argument("--ckpt", default=None, help="CUT3R or G-CUT3R checkpoint")
     p.add_argument("--out", default=None, help="output folder (default: eval_results/<suite>)")
@@ -34,9 +44,27 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--datasets", default=None, help=f"comma-separated subset of the suite's benchmarks ({', '.join(READERS)})"
     )
-    p.add_argument("--sequences", default=None, help="comma-separated sequence names (default: all)")
-    p.add_argument("--size", type=int, default=None, choices=[224, 512], help="resolution (default: the checkpoint's)")
-    p.add_argument("--max-frames", type=int, default=None, help="cut sequences to N frames (paper video depth: 10)")
+    p.add_argument(
+        "--sequences", default=None, help="comma-separated sequence names (default: the protocol's; 'all' = every one)"
+    )
+    p.add_argument(
+        "--size",
+        type=int,
+        default=None,
+        choices=[224, 512],
+        help="resolution (default: the protocol's, else the checkpoint's)",
+    )
+    p.add_argument(
+        "--max-frames", type=int, default=None, help="keep the first N frames of each sequence (paper video depth: 10)"
+    )
+    p.add_argument(
+        "--stride", type=int, default=None, help="keep every k-th frame of each sequence (before --max-frames)"
+    )
+    p.add_argument(
+        "--alignments",
+        default=None,
+        help="video_depth: comma-separated alignments to report (metric,scale,scale&shift; default: the protocol's)",
+    )
     p.add_argument(
         "--prior-noise",
         action="append",
@@ -58,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     from gcut3r.checkpoint import load_model
     from gcut3r.eval.noise import check_sweep_syntax, parse_sweeps
     from gcut3r.eval.predictors import ModelPredictor
+    from gcut3r.eval.protocols import get_protocol, parse_alignments, resolve
     from gcut3r.eval.report import write_reports
     from gcut3r.eval.runner import EvalPlan, evaluate
     from gcut3r.eval.suites import SUITES
@@ -65,6 +94,17 @@ def run(args: argparse.Namespace) -> int:
     from gcut3r.inference.cli import CHECKPOINT_HELP
     from gcut3r.inference.reconstruct import model_modalities, model_size
 
+    # the protocol and the flags over it first, so that a bad value fails before anything slow
+    sequences = args.sequences.split(",") if args.sequences else None
+    resolved = resolve(
+        get_protocol(args.suite, args.protocol),
+        datasets=args.datasets.split(",") if args.datasets else None,
+        sequences="all" if sequences == ["all"] else sequences,
+        max_frames=args.max_frames,
+        stride=args.stride,
+        size=args.size,
+        alignments=parse_alignments(args.alignments) if args.alignments is not None else None,
+    )
     if not args.ckpt:
         raise ConfigError(f"--ckpt is required: {CHECKPOINT_HELP}")
     if not Path(args.ckpt).is_file():
@@ -95,22 +135,19 @@ def run(args: argparse.Namespace) -> int:
                 f"--priors {c}: the checkpoint is a plain CUT3R without guidance; only 'none' can be evaluated"
             )
         parse_combination(c, names)
-    suite = SUITES[args.suite]()
-    plan = EvalPlan(
-        combos=combos,
-        sweeps=sweeps,
-        size=args.size or model_size(model),
-        max_frames=args.max_frames,
-        sequences=args.sequences.split(",") if args.sequences else None,
-        seed=args.seed,
+    resolved = resolved.with_model_size(model_size(model))
+    suite = (
+        SUITES[args.suite](alignments=resolved.alignments, device=device)
+        if resolved.alignments
+        else SUITES[args.suite]()
     )
-    datasets = args.datasets.split(",") if args.datasets else None
+    suite.resize = resolved.resize
+    plan = EvalPlan(combos=combos, sweeps=sweeps, size=resolved.size, seed=args.seed, datasets=resolved.datasets)
     records, notes = evaluate(
         suite,
         ModelPredictor(model, None if args.amp == "none" else args.amp),
         args.data,
         plan,
-        datasets,
         modalities=modalities,
         device=device,
     )
@@ -118,10 +155,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("nothing was evaluated: " + "; ".join(notes[:5]))
     meta = {
         "checkpoint": str(args.ckpt),
-        "size": plan.size,
         "priors": [short_label(combination_key(parse_combination(c, names))) for c in combos],
         "prior_noise": args.prior_noise,
         "max_frames": args.max_frames,
+        **resolved.meta(),
     }
     write_reports(suite, records, out, notes, meta)
     print((out / f"{suite.name}.md").read_text())

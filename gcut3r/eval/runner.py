@@ -10,13 +10,14 @@ import sys
 import time
 from collections.abc import Callable, Mapping
 from collections.abc import Sequence as Seq
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from gcut3r.errors import InputError
-from gcut3r.eval.benchmarks import Sequence, read_benchmark
+from gcut3r.eval.benchmarks import FrameSelection, Sequence, read_benchmark
 from gcut3r.eval.inputs import SkipSequence, prepare_inputs
 from gcut3r.eval.noise import PriorNoise
 from gcut3r.eval.predictors import Predictor
+from gcut3r.eval.protocols import DatasetProtocol
 from gcut3r.eval.suites.base import Suite
 from gcut3r.guidance.combinations import combination_key, parse_combination, short_label
 from gcut3r.guidance.modality import Modality
@@ -30,6 +31,7 @@ class Record:
     sequence: str
     metrics: dict[str, float]
     seconds: float
+    frame_ids: list[int] = field(default_factory=list)
 
 
 @dataclass
@@ -42,8 +44,12 @@ class EvalPlan:
             that contain the prior it affects.
         size: 512 or 224.
         max_frames: Cut sequences to this many frames (None = the protocol's).
-        sequences: Only these sequence names (None = all).
+        sequences: Only these sequence names (None = the protocol's).
         seed: Noise seed.
+        datasets: The protocol's benchmarks with their sequence and frame selection
+            (:func:`gcut3r.eval.protocols.resolve`); a benchmark not listed gets the reader's
+            defaults. ``max_frames`` / ``sequences`` / ``stride``, when set, override every entry.
+        stride: Keep every k-th frame (None = the protocol's).
     """
 
     combos: list[str]
@@ -52,6 +58,19 @@ class EvalPlan:
     max_frames: int | None = None
     sequences: list[str] | None = None
     seed: int = 0
+    datasets: tuple[DatasetProtocol, ...] = ()
+    stride: int | None = None
+
+    def dataset(self, name: str) -> DatasetProtocol:
+        """The selection of benchmark ``name``: its protocol entry under this plan's overrides."""
+        d = next((d for d in self.datasets if d.name == name), DatasetProtocol(name))
+        frames = d.frames
+        if self.max_frames is not None or self.stride is not None:
+            frames = FrameSelection(
+                stride=frames.stride if self.stride is None else self.stride,
+                first=frames.first if self.max_frames is None else self.max_frames,
+            )
+        return replace(d, frames=frames, sequences=d.sequences if self.sequences is None else self.sequences)
 
 
 def runs(plan: EvalPlan, names: Seq[str]) -> list[tuple[str, tuple[str, ...], PriorNoise]]:
@@ -91,15 +110,16 @@ def evaluate(
     notes: list[str] = []
     modalities = dict(modalities or {})
     todo = runs(plan, list(modalities))
-    for name in datasets or suite.datasets:
-        seqs: list[Sequence] = read_benchmark(name, data_root, plan.sequences)
+    for name in datasets or [d.name for d in plan.datasets] or suite.datasets:
+        spec = plan.dataset(name)
+        seqs: list[Sequence] = read_benchmark(name, data_root, spec.sequences, spec.frames)
         log(f"{suite.name}/{name}: {len(seqs)} sequences x {len(todo)} runs")
         for label, mods, noise in todo:
             for seq in seqs:
                 t0 = time.perf_counter()
                 try:
                     inputs = prepare_inputs(
-                        seq, plan.size, suite.resize, mods, noise, plan.seed, plan.max_frames, device, modalities
+                        seq, plan.size, suite.resize, mods, noise, plan.seed, None, device, modalities
                     )
                     outputs = predictor(inputs)
                     metrics = suite.evaluate_sequence(seq, inputs, outputs)
@@ -107,7 +127,8 @@ def evaluate(
                     notes.append(f"{name} {label} ({noise.label()}): skipped {seq.name}: {err}")
                     continue
                 dt = time.perf_counter() - t0
-                records.append(Record(name, label, noise.label(), seq.name, metrics, dt))
+                ids = list(seq.info.get("frame_ids", range(len(seq.frames))))
+                records.append(Record(name, label, noise.label(), seq.name, metrics, dt, ids))
                 log(f"  {name} {seq.name} [{label}, {noise.label()}] {len(outputs)} frames {dt:.1f}s")
     return records, notes
 

@@ -40,6 +40,12 @@ class GuidanceConfig:
             cross-attention and before its MLP, default init; see ``gcut3r/guidance/fusion.py``).
         shared_encoder: One ViT encoder for all modalities (each keeps its own stem; stems of the
             present priors are summed, then encoded once) instead of one per modality.
+        zero_conv: ``"per_tap"`` (default: one zero-initialised 1x1 conv per tap) or ``"shared"``
+            (one conv applied at every tap). The paper speaks of "a ZeroConv layer" and fuses five
+            times, which reads either way; ControlNet, which it cites, uses one per injection.
+        stem_pre_conv: Channels of a full-resolution 3x3 conv + GELU before each modality's
+            16x16 patch stem (0 = none, the default: one patch conv per modality). The paper's
+            stems output F in R^{C x H x W}, which may mean a full-resolution layer before the ViT.
         depth: Deprecated name of ``encoder_depth`` (still read from old recipes and checkpoints).
     """
 
@@ -52,6 +58,8 @@ class GuidanceConfig:
     taps: tuple[int, ...] = (0, 1, 2, 3, 4)
     fusion: FusionKind = "zeroconv"
     shared_encoder: bool = False
+    zero_conv: Literal["per_tap", "shared"] = "per_tap"
+    stem_pre_conv: int = 0
     depth: int | None = None
 
     def __post_init__(self) -> None:
@@ -77,6 +85,12 @@ class GuidanceConfig:
             raise ConfigError(f"fusion must be 'zeroconv', 'conv' or 'pow3r', got {self.fusion!r}")
         if self.fusion == "pow3r" and self.shared_encoder:
             raise ConfigError("fusion='pow3r' has no modality encoder to share; set shared_encoder False")
+        if self.zero_conv not in ("per_tap", "shared"):
+            raise ConfigError(f"zero_conv must be 'per_tap' or 'shared', got {self.zero_conv!r}")
+        if self.stem_pre_conv < 0:
+            raise ConfigError(f"stem_pre_conv must be >= 0 channels, got {self.stem_pre_conv}")
+        if self.stem_pre_conv and self.fusion == "pow3r":
+            raise ConfigError("fusion='pow3r' embeds priors with its own patch MLPs; set stem_pre_conv 0")
         if self.encoder_depth < 0:
             raise ConfigError(f"encoder_depth must be >= 0, got {self.encoder_depth}")
 

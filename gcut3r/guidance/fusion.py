@@ -12,7 +12,8 @@ Per view, for every tap t (a decoder position) and the samples that carry at lea
 and the decoder adds residual_t to the image tokens before block t (not to the pose token, not to
 the state). Samples without any prior get no residual. Fusion variants (``GuidanceConfig.fusion``):
 
-* ``zeroconv`` — the paper: per-modality ViT encoders, per-tap zero-initialised 1x1 convs;
+* ``zeroconv`` — the paper: per-modality ViT encoders, per-tap zero-initialised 1x1 convs
+  (``GuidanceConfig.zero_conv="shared"``: one conv for every tap);
 * ``conv`` — the same with PyTorch's default init (the paper's "w/o ZeroConv" row);
 * ``pow3r`` — a Pow3R-style adaptation (from Pow3R's public code): each prior map is embedded
   per patch by an MLP (``Conv p x p`` = pixel-unshuffle + linear to 4D, GELU, linear to D), with no
@@ -23,7 +24,8 @@ the state). Samples without any prior get no residual. Fusion variants (``Guidan
   prior, pose included, keeps its plugin's dense encoding and enters CUT3R's image decoder.
 
 ``GuidanceConfig.shared_encoder`` replaces the per-modality ViTs by one: the stems of the present
-priors are summed and encoded once.
+priors are summed and encoded once. ``GuidanceConfig.stem_pre_conv`` puts a full-resolution 3x3
+conv before every modality's patch stem.
 """
 
 from __future__ import annotations
@@ -108,6 +110,8 @@ class Guidance(nn.Module):
                 build_encoder=own_encoder,
                 rope_base=backbone.rope_base,
             )
+            if config.stem_pre_conv:  # only then: plugins written before the option still build
+                kwargs["pre_conv"] = config.stem_pre_conv
             kwargs.update(config.modality_args.get(name, {}))
             modalities[name] = create_modality(name, **kwargs)
             bad = [t for t in (modalities[name].taps or ()) if t not in config.taps]
@@ -129,8 +133,9 @@ class Guidance(nn.Module):
                 {n: nn.ModuleList(Mlp(dim, dim, dim) for _ in config.taps) for n in modalities}
             )
         else:
+            count = len(config.taps) if config.zero_conv == "per_tap" else 1
             self.zero_convs = nn.ModuleList(
-                ZeroConv(width, dim, zero_init=config.fusion == "zeroconv") for _ in config.taps
+                ZeroConv(width, dim, zero_init=config.fusion == "zeroconv") for _ in range(count)
             )
         self.reset_parameters()
 
@@ -273,7 +278,7 @@ class Guidance(nn.Module):
         for k, tap in enumerate(self.config.taps):
             if per_tap[k] is None:
                 continue
-            out[tap] = _expand_rows(self.zero_convs[k](per_tap[k]), any_prior, b)
+            out[tap] = _expand_rows(self.zero_convs[k % len(self.zero_convs)](per_tap[k]), any_prior, b)
         return out
 
     def _pow3r(self, maps: dict[str, Tensor], present: dict[str, Tensor], b: int) -> dict[int, Tensor]:

@@ -16,7 +16,8 @@ member                  what the framework asks
 ``inputs``              the raw keys it reads (:meth:`validate` checks they exist)
 ``validate``            clear :class:`PriorError` for unusable raw inputs (shapes, values)
 ``prepare``/``encode``  raw prior -> dense map X (B, C_in, H, W) (the paper's equations)
-``stem``/``blocks``     ``Conv2d(C_in, C, p, stride=p)`` and its own ViT (built here)
+``stem``/``blocks``     ``Conv2d(C_in, C, p, stride=p)`` (optionally after a full-resolution
+                        ``pre_conv``) and its own ViT (built here)
 ``taps``                which fusion taps it feeds (None = all)
 ``gt_keys``/``exact``   the ground-truth view keys it derives from; the exact prior (validation,
                         ``gcut3r eval``, the demo)
@@ -24,6 +25,7 @@ member                  what the framework asks
                         in training (:meth:`simulate`) and in eval robustness sweeps
 ``simulate``            a realistic training prior (default: ``perturb(exact(gt), training_noise())``)
 ``needs_first_view``    whether the first view of a sequence must carry it when a later view does
+``metric``              whether it carries metric scale (training's policy for non-metric datasets)
 ``resample``            how the prior follows an image resize / crop (input image -> model input)
 ``read_files``          how ``gcut3r reconstruct --prior NAME=PATH[:key=value...]`` reads it
 ``write_files``         the inverse: priors written in the format ``read_files`` reads
@@ -167,6 +169,10 @@ class Modality(nn.Module):
         build_encoder: Build the stem and ViT (False when the model uses a fusion variant that
             brings its own embedding, e.g. the shared encoder or the Pow3R-style one).
         rope_base: RoPE base of the encoder (100, like the backbone).
+        pre_conv: Channels of an optional full-resolution ``Conv2d(C_in, pre_conv, 3, padding=1)``
+            + GELU applied to X before the patch stem (0 = none: the stem is one p x p conv, as
+            CUT3R embeds its ray maps). The paper's F in R^{C x H x W} after "a dedicated
+            convolutional layer" may mean such a full-resolution layer; see ``docs/reproducing.md``.
         depth: Deprecated name of ``encoder_depth`` (read from old recipes and checkpoints).
     """
 
@@ -186,6 +192,11 @@ class Modality(nn.Module):
     #: Whether a sample that carries this prior on a later view must carry it on the first view of
     #: its sequence (the first view defines the frame, as for poses).
     needs_first_view: ClassVar[bool] = False
+    #: Whether the prior carries metric scale (metres: depth, translations). Training gives such a
+    #: prior to samples of non-metric datasets only as ``PriorSampling.non_metric`` says (default:
+    #: not at all, as CUT3R gives its pose inputs only to metric data). Instances may override it
+    #: (``self.metric = ...`` in ``__init__``) when an option makes the encoding scale-free.
+    metric: ClassVar[bool] = False
     #: Named noise levels of :meth:`perturb`: {level: "meaning (unit)"}; ``--prior-noise`` names them.
     noise: ClassVar[dict[str, str]] = {}
     #: One line for ``gcut3r reconstruct --help``: what ``--prior NAME=PATH`` reads ("" = no reader).
@@ -207,6 +218,7 @@ class Modality(nn.Module):
         taps: Sequence[int] | None = None,
         build_encoder: bool = True,
         rope_base: float = 100.0,
+        pre_conv: int = 0,
         depth: int | None = None,
     ) -> None:
         super().__init__()
@@ -221,10 +233,17 @@ class Modality(nn.Module):
         self.encoder_depth = encoder_depth
         self.patch_size = patch_size
         self.taps = None if taps is None else tuple(int(t) for t in taps)
+        if pre_conv < 0:
+            raise ValueError(f"modality {self.name!r}: pre_conv must be >= 0 channels, got {pre_conv}")
         self.stem: nn.Conv2d | None = None
+        self.pre_conv: nn.Sequential | None = None
         self.blocks = nn.ModuleList()
         if build_encoder:
-            self.stem = nn.Conv2d(self.in_channels, embed_dim, patch_size, stride=patch_size)
+            stem_in = self.in_channels
+            if pre_conv:
+                self.pre_conv = nn.Sequential(nn.Conv2d(self.in_channels, pre_conv, 3, padding=1), nn.GELU())
+                stem_in = pre_conv
+            self.stem = nn.Conv2d(stem_in, embed_dim, patch_size, stride=patch_size)
             rope = RoPE2D(rope_base)
             self.blocks = nn.ModuleList(Block(embed_dim, num_heads, mlp_ratio, rope) for _ in range(encoder_depth))
 
@@ -342,7 +361,10 @@ class Modality(nn.Module):
         """
         if self.stem is None:
             raise RuntimeError(f"modality {self.name!r} was built without its encoder")
-        tokens = self.stem(x.to(self.stem.weight.dtype))
+        x = x.to(self.stem.weight.dtype)
+        if self.pre_conv is not None:
+            x = self.pre_conv(x)
+        tokens = self.stem(x)
         b, _, h, w = tokens.shape
         tokens = tokens.flatten(2).transpose(1, 2)
         pos = grid_positions(b, h, w, tokens.device)

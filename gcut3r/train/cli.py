@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from pathlib import Path
+from typing import Any, NoReturn
 
 import lightning.pytorch as pl
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
@@ -29,6 +31,43 @@ def recipe_error_summary(message: str) -> str:
     return f"{'.'.join(keys)}: {reason}" if keys and reason else reason or message.strip().splitlines()[-1]
 
 
+def _items(value: Any) -> list[Any]:
+    if value is None or isinstance(value, bool):
+        return []
+    return list(value) if isinstance(value, list | tuple) else [value]
+
+
+def place_outputs(config: Any) -> None:
+    """Put a run's outputs under ``trainer.default_root_dir`` where a recipe leaves them open.
+
+    In the parsed config of one subcommand (a jsonargparse namespace): loggers whose ``save_dir``
+    is null or absent get the root (``gcut3r.train.loggers.CSVLogger`` / ``WandbLogger``; a W&B
+    ``name`` left null becomes the root's last folder name), and ``ModelCheckpoint`` callbacks whose
+    ``dirpath`` is null get ``<root>/checkpoints``. Paths a recipe states are kept. The root is
+    the current folder when ``default_root_dir`` is null (Lightning's default). So an overlay
+    that sets only ``trainer.default_root_dir`` moves logs and checkpoints of a whole run, and two
+    runs composed from the same recipe never share a checkpoint folder by accident.
+    """
+    trainer = config.get("trainer")
+    if trainer is None:
+        return
+    root = str(trainer.get("default_root_dir") or os.getcwd())
+    for logger in _items(trainer.get("logger")):
+        args = logger.get("init_args") if hasattr(logger, "get") else None
+        if args is None or not hasattr(args, "get"):
+            continue
+        if "save_dir" in args and args.get("save_dir") is None:
+            args["save_dir"] = root
+        if str(logger.get("class_path", "")).endswith("WandbLogger") and args.get("name") is None:
+            args["name"] = Path(root).name
+    for callback in _items(trainer.get("callbacks")):
+        args = callback.get("init_args") if hasattr(callback, "get") else None
+        if args is None or not str(callback.get("class_path", "")).endswith("ModelCheckpoint"):
+            continue
+        if args.get("dirpath") is None:
+            args["dirpath"] = str(Path(root) / "checkpoints")
+
+
 class RecipeParser(LightningArgumentParser):
     """LightningCLI's parser with errors that put the cause first: one summary line, then the
     full report (without the 50-line usage text)."""
@@ -44,7 +83,8 @@ class RecipeParser(LightningArgumentParser):
 
 class GCUT3RCLI(LightningCLI):
     """LightningCLI with gcut3r's defaults: atomic checkpoint writes and weights-only reads
-    (:mod:`gcut3r.train.checkpoint_io`). ``--ckpt_path`` is checked before the trainer starts: a
+    (:mod:`gcut3r.train.checkpoint_io`), logs and checkpoints a recipe leaves open placed under
+    ``trainer.default_root_dir`` (:func:`place_outputs`). ``--ckpt_path`` is checked before the trainer starts: a
     remote URL is refused, a local file must load weights-only (so no CheckpointIO a recipe
     configures ever sees a file that would run code)."""
 
@@ -60,6 +100,10 @@ class GCUT3RCLI(LightningCLI):
         # our check comes first, so a refused file gives our one-line message, not an unpickling trace
         self._check_ckpt_path()
         super()._parse_ckpt_path()
+
+    def before_instantiate_classes(self) -> None:
+        sub = self.config.get("subcommand")
+        place_outputs(self.config[sub] if sub else self.config)
 
     def before_fit(self) -> None:
         self._check_ckpt_path()

@@ -2,11 +2,14 @@
 
 Letter legend: B batch, V views, H x W pixels. Frames: the first view's camera (OpenCV).
 
-* ``L2/i`` — the paper's Table 4 metric: mean Euclidean distance between predicted and GT
-  points of the same pixel, in the first camera's frame, for view i (1-based). Both are divided by
-  their mean distance to the origin over the valid pixels of all views (the loss's '?avg_dis' without
-  confidence weights); metric samples divide the prediction by the GT's factor, so metric errors
-  count.
+* ``L2/i`` — the metric of the paper's Table 3 (``tab:ablation_pow3r``): mean Euclidean distance
+  between predicted and GT points of the same pixel, in the first camera's frame, for view i
+  (1-based). Both are divided by their mean distance to the origin over the valid pixels of all
+  views (the loss's '?avg_dis' without confidence weights); metric samples divide the prediction
+  by the GT's factor, so metric errors count.
+* ``L2m/i`` — the same distance in the ground truth's units (metres for metric datasets): ``L2/i``
+  times the GT's factor, i.e. the raw prediction against the raw GT for metric samples. The
+  paper does not state the units of its Table 3; its Waymo values (1-2) suggest metres.
 * ``conf_err`` — the same distances weighted by the predicted confidence ``conf``.
 * ``trans_err`` — |t - t'| of the camera centres relative to view 0, in the same normalised units,
   and ``rot_err_deg`` — geodesic angle between predicted and GT relative rotations, over views 1..V-1.
@@ -31,7 +34,8 @@ def _factor(maps: Sequence[Tensor], valid: Sequence[Tensor]) -> Tensor:
 
 @torch.no_grad()
 def sequence_metrics(views: Sequence[Mapping[str, Tensor]], preds: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
-    """Per-sample metrics: {name: (B,)} for ``L2/1..V``, ``L2``, ``conf_err``, ``trans_err``, ``rot_err_deg``."""
+    """Per-sample metrics: {name: (B,)} for ``L2/1..V``, ``L2``, ``L2m/1..V``, ``L2m``, ``conf_err``,
+    ``trans_err``, ``rot_err_deg``."""
     in_cam0 = torch.linalg.inv(views[0]["camera_pose"].float())
     gt = [
         torch.einsum("bij,bhwj->bhwi", in_cam0[:, :3, :3], v["pts3d"].float()) + in_cam0[:, None, None, :3, 3]
@@ -47,12 +51,14 @@ def sequence_metrics(views: Sequence[Mapping[str, Tensor]], preds: Sequence[Mapp
         d = (p / fp[:, None, None, None] - g / fg[:, None, None, None]).norm(dim=-1)
         n = v.flatten(1).sum(1)
         out[f"L2/{i + 1}"] = (d * v).flatten(1).sum(1) / n.clamp(min=1)
+        out[f"L2m/{i + 1}"] = out[f"L2/{i + 1}"] * fg
         c = pred["conf"].float() * v
         dist_sum = dist_sum + (d * v).flatten(1).sum(1)
         n_sum = n_sum + n
         conf_sum = conf_sum + (d * c).flatten(1).sum(1)
         w_sum = w_sum + c.flatten(1).sum(1)
     out["L2"] = dist_sum / n_sum.clamp(min=1)
+    out["L2m"] = out["L2"] * fg
     out["conf_err"] = conf_sum / w_sum.clamp(min=1e-6)
     if len(views) > 1:
         trans, rot = [], []

@@ -27,6 +27,7 @@ from gcut3r.guidance.combinations import all_combinations, normalise, short_labe
 from gcut3r.guidance.config import GuidanceConfig
 from gcut3r.guidance.model import GCUT3R
 from gcut3r.train.batch import ViewBatch, unpack
+from gcut3r.train.dataset_metrics import DatasetMetrics
 from gcut3r.train.freeze import FreezePolicy, apply_freeze
 from gcut3r.train.images import log_sample_image
 from gcut3r.train.loss import CUT3RLoss, LossConfig
@@ -108,12 +109,16 @@ class GCUT3RModule(pl.LightningModule):
         self.automatic_optimization = tbptt_chunk is None
         modalities = dict(self.model.guidance.modalities) if isinstance(self.model, GCUT3R) else {}
         self.sampler = PriorSampler(modalities, priors) if modalities else None
-        self.val_sampler = PriorSampler(modalities, PriorSampling(simulate=val_simulate)) if modalities else None
+        policy = (priors or PriorSampling()).non_metric  # validation treats non-metric data as training does
+        self.val_sampler = (
+            PriorSampler(modalities, PriorSampling(simulate=val_simulate, non_metric=policy)) if modalities else None
+        )
         names = list(modalities)
         sets = val_prior_sets if val_prior_sets is not None else all_combinations(names)
         self.val_sets = [normalise(k, names) for k in sets]
         self.prior_mix: Counter[str] = Counter()
         self.stream_skipped: dict[int, int] = {}
+        self.dataset_metrics = DatasetMetrics()
         self._start_evaluation()
         self.skipped_steps = 0
         self._last_step_time: float | None = None
@@ -280,6 +285,8 @@ class GCUT3RModule(pl.LightningModule):
             metrics = sequence_metrics(views, preds)
             loss, _ = self.criterion(views, preds)
             label = short_label(key)
+            if isinstance(views[0].get("dataset"), (list, tuple)):
+                self.dataset_metrics.add(list(views[0]["dataset"]), label, metrics)
             self.log_dict(
                 {f"{stage}/{label}/{name}": value.mean() for name, value in metrics.items()}
                 | {f"{stage}/{label}/loss": loss},
@@ -297,6 +304,7 @@ class GCUT3RModule(pl.LightningModule):
 
     def _start_evaluation(self) -> None:
         self.eval_batches, self.eval_skipped, self.eval_notes = 0, {}, []
+        self.dataset_metrics.clear()
 
     def _end_evaluation(self, stage: str) -> None:
         """Log the samples the evaluation stream skipped; refuse an evaluation that saw none (all
@@ -306,8 +314,11 @@ class GCUT3RModule(pl.LightningModule):
         skipped = self.trainer.strategy.reduce(
             torch.tensor(float(sum(self.eval_skipped.values())), device=device), reduce_op="sum"
         )
+        per_dataset = self.dataset_metrics.reduce(device)  # collective: before any early return
         if not self.trainer.sanity_checking:
             self.log(f"{stage}/skipped_samples", skipped, batch_size=1)
+            for name, value in per_dataset.items():  # already reduced over ranks
+                self.log(f"{stage}/{name}", value, batch_size=1, rank_zero_only=True)
         if float(seen) == 0 and float(skipped) > 0:
             raise InputError(
                 f"{stage}: no sample of the {stage} data decodes ({int(skipped)} skipped; first problems: "

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import Tensor
@@ -35,12 +35,21 @@ class PriorSampling:
             False gives the exact ground truth (each modality's ``exact``) as prior.
         missing_frames: Probability that a drawn prior is dropped for a view after the first
             (a sensor that missed frames); the first view keeps its priors.
+        non_metric: What samples of non-metric datasets (views' ``is_metric`` False: MegaDepth,
+            DL3DV, Co3D, BlendedMVS) get of the priors that carry metric scale (``Modality.metric``:
+            pose, depth): ``"drop"`` (default) never gives them, as CUT3R gives its pose inputs only
+            to metric data (the paper is silent); ``"normalise"`` derives them from the ground truth
+            divided by the sample's scale (mean distance of its valid points from the first camera,
+            the loss's normalisation), so that the scene's extent is about 1 "metre"; ``"keep"``
+            gives them in the dataset's own units. Scale-free priors (intrinsics) are not affected.
+            Validation applies the same policy.
     """
 
     probabilities: dict[str, float] | None = None
     per_view: bool = False
     simulate: bool = True
     missing_frames: float = 0.0
+    non_metric: Literal["drop", "normalise", "keep"] = "drop"
 
 
 class PriorSampler:
@@ -57,6 +66,10 @@ class PriorSampler:
         names = list(self.modalities)
         probs = self.config.probabilities or {c: 1.0 for c in all_combinations(names)}
         self.keys = [normalise(k, names) for k in probs]
+        if self.config.non_metric not in ("drop", "normalise", "keep"):
+            raise ConfigError(
+                f"priors.non_metric must be 'drop', 'normalise' or 'keep', got {self.config.non_metric!r}"
+            )
         weights = torch.tensor([float(v) for v in probs.values()])
         if (weights < 0).any() or weights.sum() <= 0:
             raise ConfigError(f"prior probabilities must be >= 0 with a positive sum, got {probs}")
@@ -92,8 +105,54 @@ class PriorSampler:
                 for name in m:
                     drop = torch.rand(b, generator=generator) < self.config.missing_frames
                     m[name] = m[name] & ~drop.to(m[name].device)
+        source = views
+        non_metric = _non_metric(views)
+        if non_metric is not None and self.config.non_metric != "keep":
+            scaled = [name for name, m in self.modalities.items() if m.metric]
+            if self.config.non_metric == "drop":
+                for m in masks:
+                    for name in scaled:
+                        m[name] = m[name] & ~non_metric.to(m[name].device)
+            elif scaled:
+                source = normalised_scale(views, non_metric)
         if self.config.simulate:
-            out = attach_priors(views, masks, self.modalities, lambda m, v: m.simulate(v, generator))
+            priors = attach_priors(source, masks, self.modalities, lambda m, v: m.simulate(v, generator))
         else:
-            out = attach_priors(views, masks, self.modalities, lambda m, v: m.exact(v))
+            priors = attach_priors(source, masks, self.modalities, lambda m, v: m.exact(v))
+        out = [{**v, "priors": p["priors"]} for v, p in zip(views, priors, strict=True)]
         return out, drawn
+
+
+def _non_metric(views: Sequence[dict[str, Any]]) -> Tensor | None:
+    """(B,) bool: samples whose dataset is not metric (views without ``is_metric`` are metric);
+    None when every sample is metric."""
+    flag = views[0].get("is_metric")
+    if flag is None:
+        return None
+    out = ~torch.as_tensor(flag).bool()
+    return out if bool(out.any()) else None
+
+
+def normalised_scale(views: Sequence[dict[str, Any]], which: Tensor) -> list[dict[str, Any]]:
+    """Copies of the views with the scene of the samples ``which`` (B,) bool scaled by 1 / f, f
+    the mean distance of the sample's valid ground-truth points (``pts3d``, world frame) from the
+    first view's camera centre over all views (a similarity about the world origin: ``depthmap``
+    (B, H, W), ``pts3d`` (B, H, W, 3) and the translations of ``camera_pose`` (B, 4, 4) scale
+    alike; the other samples are unchanged)."""
+    centre = views[0]["camera_pose"][:, :3, 3].float()
+    num = sum(
+        ((v["pts3d"].float() - centre[:, None, None]).norm(dim=-1) * v["valid_mask"]).flatten(1).sum(1) for v in views
+    )
+    den = sum(v["valid_mask"].flatten(1).float().sum(1) for v in views)
+    f = (num / den.clamp(min=1)).clamp(min=1e-6)
+    inv = torch.where(which.to(f.device), 1.0 / f, torch.ones_like(f))
+    out = []
+    for v in views:
+        v = dict(v)
+        pose = v["camera_pose"].clone()
+        pose[:, :3, 3] = pose[:, :3, 3] * inv[:, None].to(pose.dtype)
+        v["camera_pose"] = pose
+        v["depthmap"] = v["depthmap"] * inv[:, None, None].to(v["depthmap"].dtype)
+        v["pts3d"] = v["pts3d"] * inv[:, None, None, None].to(v["pts3d"].dtype)
+        out.append(v)
+    return out

@@ -3,3 +3,5 @@
 model:
   init_args:
     freeze: backbone
+trainer:
+  default_root_dir: runs/freeze_backbone

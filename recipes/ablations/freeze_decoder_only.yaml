@@ -5,3 +5,5 @@ model:
   init_args:
     freeze: encoder
     freeze_regex: ['^downstream_head\.']
+trainer:
+  default_root_dir: runs/freeze_decoder_only

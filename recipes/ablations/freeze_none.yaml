@@ -3,3 +3,5 @@
 model:
   init_args:
     freeze: none
+trainer:
+  default_root_dir: runs/freeze_none

@@ -11,4 +11,5 @@ data:
     num_views: 16
     batch_size: 1
 trainer:
+  default_root_dir: runs/long_context_tbptt
   gradient_clip_val: null

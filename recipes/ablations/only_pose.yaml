@@ -1,6 +1,10 @@
-# Ablation: unified vs single-modality model: trained with the pose prior only.
+# Ablation (unified vs single-modality model; the paper's §3 claims parity "with sufficient
+# training"): a model trained with the pose prior only.
 #   gcut3r fit --config recipes/gcut3r_512_all_priors.yaml --config recipes/ablations/only_pose.yaml
 model:
   init_args:
-    guidance: guidance/only_pose.yaml
+    guidance:
+      modalities: [pose]
     val_prior_sets: [none, P]
+trainer:
+  default_root_dir: runs/only_pose

@@ -1,19 +1,21 @@
-# G-CUT3R guidance as in the paper (gcut3r.guidance.GuidanceConfig): one model, three priors,
-# a 4-block ViT encoder per prior (width = decoder width 768, 12 heads), features fused into the
-# image tokens by zero-initialised 1x1 convolutions before the first decoder block and after each
-# of the next four. Every key is documented in GuidanceConfig and the modality classes.
-modalities: [intrinsics, pose, depth]
-encoder_depth: 4             # blocks per modality encoder (ViT-B width, paper)
-embed_dim: null              # null = decoder width (768)
-num_heads: null              # null = decoder heads (12)
-taps: [0, 1, 2, 3, 4]        # decoder positions: p = before block p
-fusion: zeroconv             # zeroconv | conv | pow3r
-shared_encoder: false
+# G-CUT3R guidance as the paper writes it (gcut3r.guidance.GuidanceConfig). Each key says whether
+# the paper states it ("paper") or is silent and this is our documented choice ("choice"); the
+# whole table is in recipes/README.md, the alternatives are overlays in recipes/overlays/.
+modalities: [intrinsics, pose, depth]  # paper: K, P, D
+encoder_depth: 4             # paper: 4 transformer blocks per modality encoder
+embed_dim: null              # paper: 768 (null = the decoder width, 768 for the released models)
+num_heads: null              # paper: 12 (null = the decoder's heads)
+mlp_ratio: 4.0               # choice: ViT-B's ratio (the paper names ViT blocks, not their MLP width)
+taps: [0, 1, 2, 3, 4]        # paper: before the first decoder block and after each of the next four
+fusion: zeroconv             # paper: zero-initialised 1x1 convolution on G = F^D + F^K + F^P
+zero_conv: per_tap           # choice: one ZeroConv per fusion (paper: "a ZeroConv layer"; overlays/shared_zero_conv.yaml)
+shared_encoder: false        # paper: "not shared between modalities"
+stem_pre_conv: 0             # choice: the stem is one 16x16 patch conv (overlays/stem_pre_conv.yaml: full-resolution conv first)
 modality_args:
   intrinsics:
-    ray_mode: paper          # paper: normalise P[K^-1 p; 1] | rotation: normalise R K^-1 p
+    ray_mode: paper          # paper eq. 1/2: normalise(P [K^-1 (m, n, 1); 1]) with a pose, K^-1 (m, n, 1) without
   pose:
-    rotation: canonical_rays # canonical_rays: t + R d_canonical (6 ch) | none: t only (paper text)
+    rotation: none           # paper: X^P = t (3 channels; overlays/pose_canonical_rays.yaml adds rotation rays)
   depth:
-    scale: log               # log | linear | frame_max (scale-free)
-    max_depth: 100.0         # metres mapped to 1 by log / linear
+    scale: log               # choice: the paper says "normalized in [0,1]"; log(1 + d) / log(1 + max_depth)
+    max_depth: 100.0         # choice: metres mapped to 1

@@ -1,11 +1,12 @@
-"""Crop/resize keeps the geometry consistent; jitter is drawn per sequence; view strides."""
+"""Crop/resize keeps the geometry consistent; jitter is drawn per sequence; view strides
+(the single-stride sampler; the per-gap rules are in ``test_view_sampling.py``)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from datamodules.augment import JitterParams, crop_resize
-from datamodules.sampling import sample_views
+from datamodules.sampling import POLICIES, sample_views
 from datamodules.shards.format import ClipData
 
 
@@ -65,16 +66,17 @@ def _clip(n, video=True, overlap=None, stride=4):
     )
 
 
-def test_video_views_use_strides_up_to_the_maximum():
+def test_single_stride_views_use_strides_up_to_the_maximum():
     rng = np.random.default_rng(0)
     strides = set()
+    single = POLICIES["synthetic"]
     for _ in range(300):
-        idx = sample_views(_clip(24), 4, rng)
+        idx = sample_views(_clip(24), 4, rng, single)
         diffs = np.diff(idx)
         assert len(set(diffs)) == 1 and 1 <= diffs[0] <= 4 and idx[-1] < 24
         strides.add(int(diffs[0]))
     assert strides == {1, 2, 3, 4}
-    short = sample_views(_clip(2), 4, rng)
+    short = sample_views(_clip(2), 4, rng, single)
     assert len(short) == 4 and short == sorted(short)
 
 

@@ -166,3 +166,30 @@ def test_fit_runs_on_the_mix(tmp_path, shards):
     )
     assert cli.trainer.global_step == 2 and cli.model.stream_skipped == {0: 0}
     assert np.isfinite(float(cli.trainer.logged_metrics["train/loss"]))
+
+
+def test_clips_whose_sampled_frames_do_not_decode_are_skipped_and_counted(tmp_path):
+    from datamodules.synthetic.shards import SyntheticScenes
+
+    conv = SyntheticScenes(2, frames=4, height=48, width=64, seed=4)
+    good, bad = (encode_clip(conv.load_clip(ref)) for ref in conv.clips())
+    for i in range(4):  # valid headers, scrambled image data: found only when a frame is decoded
+        data = bytearray(bad[f"f{i:03d}.depth.png"])
+        data[41:-12] = bytes(b ^ 0x5A for b in data[41:-12])
+        bad[f"f{i:03d}.depth.png"] = bytes(data)
+    write_index(tmp_path, "mixed", [write_shard(tmp_path / "x-000000.tar", [bad, good])])
+    dm = MixDataModule(
+        [DatasetSpec("mixed", str(tmp_path), samples_per_epoch=4)],
+        val_datasets=[DatasetSpec("mixed", str(tmp_path))],
+        resolutions=[(64, 48)],
+        batch_size=1,
+        num_workers=0,
+        num_views=2,
+        shuffle_buffer=1,
+    )
+    dm.setup("fit")
+    val = list(dm.val_dataloader())
+    assert [b.views[0]["label"] for b in val] == [["train/000000"]] and int(val[-1].stream[1]) == 1
+    assert "depth is not a 16-bit PNG" in val[-1].notes[0]
+    batches = _take(dm.train_dataloader(), 4)  # every training batch comes from the good clip
+    assert all(b[0]["label"] == ["train/000000"] for b in batches)

@@ -128,3 +128,60 @@ def make_all(root: Path) -> Path:
     for make in (make_7scenes, make_nrgbd, make_bonn, make_scannet, make_tum, make_sintel):
         make(root)
     return root
+
+
+def make_kitti(root: Path, views: int = 3, size: tuple[int, int] = (128, 40)) -> None:
+    """One drive of the gathered KITTI selection (RGB + 16-bit depth x 256)."""
+    base = root / "kitti" / "depth_selection" / "val_selection_cropped"
+    clip = _clip(70, size[0], size[1], views, focal=0.6 * size[0])
+    drive = "2011_09_26_drive_0002_sync_02"
+    for i in range(views):
+        _rgb(base / "image_gathered" / drive / f"{i:010d}.png", clip.images[i])
+        _png16(base / "groundtruth_depth_gathered" / drive / f"{i:010d}.png", clip.depth[i], 1 / 256)
+
+
+def make_frame_counting_tree(root: Path, n: int = 30) -> Path:
+    """Benchmarks with ``n``-frame sequences of placeholder images (readers count frames without
+    decoding them): Bonn (balloon2, crowd2 and a non-protocol folder), ScanNet (2 scenes), TUM
+    (1 sequence), Sintel (alley_2 of the pose list and alley_1, which is not in it), KITTI (1
+    drive), 7-Scenes (chess, 1000 frames) and NRGBD (kitchen, 1200 frames)."""
+    for name in ("balloon2", "crowd2", "extra"):
+        d = root / "bonn" / "rgbd_bonn_dataset" / f"rgbd_bonn_{name}"
+        for sub in ("rgb_110", "depth_110"):
+            (d / sub).mkdir(parents=True)
+            for i in range(n):
+                (d / sub / f"{1548266469.0 + 0.033 * i:.6f}.png").touch()
+        np.savetxt(d / "groundtruth_110.txt", [[i, 0, 0, 0, 0, 0, 0, 1] for i in range(n)])
+    for scene in ("scene0707_00", "scene0708_00"):
+        d = root / "scannetv2" / scene
+        (d / "color_90").mkdir(parents=True)
+        for i in range(n):
+            (d / "color_90" / f"frame_{i:04d}.jpg").touch()
+        np.savetxt(d / "pose_90.txt", np.tile(np.eye(4).reshape(1, 16), (n, 1)))
+    d = root / "tum" / "rgbd_dataset_freiburg3_walking_xyz"
+    (d / "rgb_90").mkdir(parents=True)
+    for i in range(n):
+        (d / "rgb_90" / f"{1341846313.0 + 0.1 * i:.6f}.png").touch()
+    np.savetxt(d / "groundtruth_90.txt", [[1341846313.0 + 0.1 * i, 0, 0, 0, 0, 0, 0, 1] for i in range(n)])
+    for seq in ("alley_1", "alley_2"):
+        (root / "sintel" / "training" / "final" / seq).mkdir(parents=True)
+        for i in range(n):
+            (root / "sintel" / "training" / "final" / seq / f"frame_{i + 1:04d}.png").touch()
+    base = root / "kitti" / "depth_selection" / "val_selection_cropped"
+    for sub in ("image_gathered", "groundtruth_depth_gathered"):
+        (base / sub / "drive_a").mkdir(parents=True)
+        for i in range(n):
+            (base / sub / "drive_a" / f"{i:010d}.png").touch()
+    seq = root / "7scenes" / "chess" / "seq-01"
+    seq.mkdir(parents=True)
+    (root / "7scenes" / "chess" / "TestSplit.txt").write_text("sequence1\n")
+    for i in range(1000):
+        (seq / f"frame-{i:06d}.color.png").touch()
+        if i % 200 == 0:
+            np.savetxt(seq / f"frame-{i:06d}.pose.txt", np.eye(4))
+    scene = root / "neural_rgbd" / "kitchen"
+    (scene / "images").mkdir(parents=True)
+    for i in range(1200):
+        (scene / "images" / f"img{i}.png").touch()
+    np.savetxt(scene / "poses.txt", np.tile(np.eye(4), (1200, 1)))
+    return root

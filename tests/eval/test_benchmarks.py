@@ -8,6 +8,8 @@ import pytest
 from gcut3r.eval.benchmarks import BenchmarkError, read_benchmark
 from gcut3r.eval.benchmarks.sevenscenes import K_7SCENES
 from gcut3r.eval.benchmarks.sintel import read_cam, read_dpt, write_cam, write_dpt
+from gcut3r.io.images import read_depth_png
+from tests.eval.fake_benchmarks import make_kitti
 
 
 def test_7scenes_keyframes_and_depth(fake_data):
@@ -74,4 +76,26 @@ def test_missing_tree_names_the_layout(tmp_path):
     with pytest.raises(BenchmarkError, match=r"README\.md for the layouts"):
         read_benchmark("bonn", tmp_path)
     with pytest.raises(BenchmarkError, match="unknown benchmark"):
+        read_benchmark("eth3d", tmp_path)
+    with pytest.raises(BenchmarkError, match=r"KITTI: .*val_selection_cropped is not a folder"):
         read_benchmark("kitti", tmp_path)
+
+
+def test_gt_depth_keeps_the_official_readers_dtype(fake_data, tmp_path):
+    """Sintel .dpt float32; 16-bit PNGs float64 value / divisor, exactly (the video-depth numerics
+    follow the GT dtype); the multi-view benchmarks float32."""
+    (sin,) = read_benchmark("sintel", fake_data)
+    assert sin.depth(0).dtype == np.float32
+    for name, divisor in (("bonn", 5000), ("tum", 5000), ("scannet", 1000)):
+        (seq,) = read_benchmark(name, fake_data)
+        d = seq.depth(0)
+        raw = read_depth_png(seq.frames[0].depth, 1.0)
+        assert d.dtype == np.float64 and np.array_equal(d, raw.astype(np.float64) / divisor), name
+        assert d[raw == 0].max(initial=0) == 0
+    assert read_benchmark("7scenes", fake_data)[0].depth(0).dtype == np.float32
+    make_kitti(tmp_path, views=3)
+    (kit,) = read_benchmark("kitti", tmp_path)
+    assert kit.name == "2011_09_26_drive_0002_sync_02" and len(kit.frames) == 3 and kit.max_depth is None
+    d = kit.depth(1)
+    assert d.dtype == np.float64 and d.shape == (40, 128)
+    np.testing.assert_array_equal(d, read_depth_png(kit.frames[1].depth, 1.0).astype(np.float64) / 256)

@@ -19,8 +19,8 @@ from tests.eval.fake_benchmarks import make_bonn
 from workflows.cli import main
 
 
-def _scores(suite_name, predictor, root, datasets=None, **plan):
-    suite = SUITES[suite_name]()
+def _scores(suite_name, predictor, root, datasets=None, alignments=None, **plan):
+    suite = SUITES[suite_name](alignments=alignments) if alignments else SUITES[suite_name]()
     records, notes = evaluate(
         suite, predictor, str(root), EvalPlan(combos=["none"], **plan), datasets, log=lambda s: None
     )
@@ -59,14 +59,18 @@ def test_mv_recon_oracle_and_scale(fake_data):
 
 
 def test_video_depth_oracle_and_metric_scale(tmp_path):
-    """GT as prediction at the GT resolution (512 x 384 fake Bonn, no resampling): zero error; a 2x
-    prediction: Abs Rel 1 without alignment, 0 with scale alignment."""
+    """GT as prediction at the GT resolution (512 x 384 fake Bonn, no resampling): zero error up to
+    float32 rounding of the float64 GT; a 2x prediction: Abs Rel 1 without alignment, 0 with scale
+    alignment."""
     make_bonn(tmp_path, views=3, size=(512, 384))
     scores, _ = _scores("video_depth", OraclePredictor(), tmp_path, size=512, datasets=["bonn"])
     m = scores["bonn"]
-    for a in ("metric", "scale", "s&s"):
-        assert m[f"{a}/abs_rel"] == pytest.approx(0, abs=1e-6) and m[f"{a}/delta_1.25"] == 1
-    m = _scores("video_depth", OraclePredictor(scale=2.0), tmp_path, size=512, datasets=["bonn"])[0]["bonn"]
+    for a in ("metric", "scale"):  # float32(g) vs float64 g: |error| <= 2^-24 relative (seen 2.1e-8)
+        assert m[f"{a}/abs_rel"] == pytest.approx(0, abs=6e-8) and m[f"{a}/delta_1.25"] == 1
+    # scale & shift, as the official code: the float32 rounding leaves a nonzero L1 gradient at
+    # s = 1, t = 0, and Adam's first steps move s and t by about lr = 1e-4 each (seen: 1.2e-5)
+    assert 0 < m["s&s/abs_rel"] < 1e-4 and m["s&s/delta_1.25"] == 1
+    m = _scores("video_depth", OraclePredictor(scale=2.0), tmp_path, ["bonn"], ("metric", "scale"), size=512)[0]["bonn"]
     assert m["metric/abs_rel"] == pytest.approx(1.0, abs=1e-5) and m["metric/delta_1.25"] == 0
     assert m["scale/abs_rel"] == pytest.approx(0, abs=1e-5)
 
@@ -141,6 +145,8 @@ def test_cli_video_depth_noise_sweep(fake_data, tiny_guided, tmp_path):
             "2",
             "--prior-noise",
             "depth=0,0.2",
+            "--alignments",  # scale & shift (1000 Adam steps per run on the CPU) is checked elsewhere
+            "metric,scale",
             "--out",
             out,
         )
@@ -183,3 +189,23 @@ def test_cli_mv_recon_and_errors(fake_data, tiny_guided, tmp_path, capsys):
     assert "official CUT3R checkpoints" in capsys.readouterr().err
     assert _eval("relpose", "--data", fake_data, "--ckpt", tiny_guided, "--prior-noise", "blur=1") == 2
     assert "unknown noise 'blur'" in capsys.readouterr().err
+
+
+def test_cli_protocol_preset_is_applied_and_recorded(fake_data, tiny_guided, tmp_path):
+    out = tmp_path / "vdp"
+    args = ["video_depth", "--data", fake_data, "--ckpt", tiny_guided, "--protocol", "paper", "--out", out]
+    assert _eval(*args, "--size", "224", "--max-frames", "4", "--device", "cpu") == 0
+    payload = json.loads((out / "video_depth.json").read_text())
+    meta = payload["meta"]
+    assert meta["protocol"] == "paper" and meta["alignments"] == ["metric"] and meta["resize"] == "stretch"
+    assert meta["size"] == 224 and meta["overridden"] == ["--max-frames", "--size"]
+    assert meta["datasets"]["bonn"]["first"] == 4 and "ASSUMPTION" in meta["datasets"]["bonn"]["note"]
+    assert [(r["dataset"], r["frame_ids"]) for r in payload["records"]] == [
+        ("bonn", [0, 1, 2, 3]),
+        ("scannet", [0, 1, 2, 3]),
+    ]
+    header = (out / "video_depth.csv").read_text().splitlines()[0]
+    assert (
+        header
+        == "priors,noise,bonn AbsRel (metric),bonn δ<1.25 (metric),scannet AbsRel (metric),scannet δ<1.25 (metric)"
+    )

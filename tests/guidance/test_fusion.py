@@ -13,7 +13,11 @@ VARIANTS = [
     dict(fusion="zeroconv", shared_encoder=True),
     dict(fusion="conv"),
     dict(fusion="pow3r"),
+    dict(fusion="zeroconv", zero_conv="shared"),
+    dict(fusion="zeroconv", stem_pre_conv=8),
 ]
+IDS = ["zeroconv", "shared", "conv", "pow3r", "one-zeroconv", "pre-conv"]
+ZERO_INIT = [VARIANTS[i] for i in (0, 1, 4, 5)]
 
 
 def _run(model, views, mode="batched"):
@@ -26,7 +30,7 @@ def _max_diff(a, b):
 
 
 @pytest.mark.parametrize("mode", ["batched", "recurrent"])
-@pytest.mark.parametrize("kw", [VARIANTS[0], VARIANTS[1]], ids=["zeroconv", "zeroconv-shared"])
+@pytest.mark.parametrize("kw", ZERO_INIT, ids=["zeroconv", "zeroconv-shared", "one-zeroconv", "pre-conv"])
 def test_zero_init_gives_exactly_cut3r(tiny_model, make_guided, kw, mode):
     guided = make_guided(**kw)
     views = views_with_priors(3, batch=2)
@@ -40,7 +44,7 @@ def test_default_init_variants_change_outputs_at_once(tiny_model, make_guided, k
     assert _max_diff(_run(tiny_model, views), _run(make_guided(**kw), views)) > 1e-3
 
 
-@pytest.mark.parametrize("kw", VARIANTS, ids=["zeroconv", "shared", "conv", "pow3r"])
+@pytest.mark.parametrize("kw", VARIANTS, ids=IDS)
 def test_one_step_on_the_guidance_changes_outputs_with_priors_only(make_guided, kw):
     guided = make_guided(**kw)
     with_priors = views_with_priors(3)
@@ -162,3 +166,30 @@ def test_reset_starts_a_new_pose_reference(make_guided):
         _, states = guided.forward_sequence(views, return_state=True)
     assert states[1].context["guidance/sequence_index"].tolist() == [0]
     assert torch.equal(states[2].context["pose/reference_c2w"], views[1]["priors"]["pose"]["camera_pose"])
+
+
+def test_one_zero_conv_serves_every_tap(make_guided):
+    guided = make_guided(zero_conv="shared")
+    assert len(guided.guidance.zero_convs) == 1
+    calls = []
+    guided.guidance.zero_convs[0].register_forward_hook(lambda *a: calls.append(1))
+    _run(guided, views_with_priors(2))
+    assert len(calls) == 2 * len(guided.guidance_config.taps)  # views x taps
+
+
+def test_stem_pre_conv_runs_at_full_resolution(make_guided):
+    from gcut3r.flops import frame_flops
+
+    plain, pre = make_guided(), make_guided(stem_pre_conv=8)
+    depth = pre.guidance.modalities["depth"]
+    assert (depth.pre_conv[0].in_channels, depth.pre_conv[0].out_channels, depth.pre_conv[0].kernel_size) == (
+        2,
+        8,
+        (3, 3),
+    )
+    assert depth.stem.in_channels == 8 and plain.guidance.modalities["depth"].pre_conv is None
+    assert "guidance.modalities.depth.pre_conv.0.weight" in pre.state_dict()
+    extra = frame_flops(pre, H, W, priors=("depth",))["guidance/depth"]
+    base = frame_flops(plain, H, W, priors=("depth",))["guidance/depth"]
+    stem_diff = 2 * (8 - 2) * depth.stem.out_channels * 16 * 16 * (H // 16) * (W // 16)
+    assert extra - base == 2 * 2 * 8 * 9 * H * W + stem_diff  # the 3x3 conv at H x W, a wider stem

@@ -1,5 +1,6 @@
-"""Every guidance recipe (paper + one file per ablation axis) parses into a GuidanceConfig with
-jsonargparse's typed parsing and builds the released 224 architecture."""
+"""The paper recipe is the paper (pose X^P = t with 3 channels, the explicit values), and every
+overlay changes exactly the keys it names: parsed by the real LightningCLI parser, compared leaf by
+leaf with the paper recipe."""
 
 from __future__ import annotations
 
@@ -12,24 +13,103 @@ from jsonargparse import ArgumentParser
 
 import gcut3r
 from gcut3r.guidance import GCUT3R, GuidanceConfig
+from gcut3r.train.cli import run
+from modalities import paper_guidance
 
 RECIPES = Path(__file__).parents[2] / "recipes"
-FILES = sorted([RECIPES / "guidance" / "paper.yaml", *(RECIPES / "ablations" / "guidance").glob("*.yaml")])
+PAPER = RECIPES / "gcut3r_512_all_priors.yaml"
+OVERLAYS = sorted(
+    [
+        *(p for p in (RECIPES / "ablations").glob("*.yaml") if not p.stem.startswith("demo_")),
+        *(RECIPES / "overlays").glob("*.yaml"),
+        *(RECIPES / "paper").glob("*.yaml"),
+    ]
+)
 
 
-@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
-def test_recipe_builds(path):
+_RESOLVED: dict[tuple[Path, ...], dict] = {}
+
+
+def resolved(capsys, *files: Path) -> dict:
+    """The full configuration LightningCLI builds from ``files`` (``--print_config``; cached)."""
+    if files not in _RESOLVED:
+        with pytest.raises(SystemExit) as exit_info:
+            run(["fit", *(x for f in files for x in ("--config", str(f))), "--print_config"])
+        assert exit_info.value.code in (None, 0), files
+        _RESOLVED[files] = yaml.safe_load(capsys.readouterr().out)
+    return _RESOLVED[files]
+
+
+def leaves(tree, prefix: str = "") -> dict[str, object]:
+    """{dotted path: value} of a nested dict (lists and scalars are leaves)."""
+    if isinstance(tree, dict) and tree:
+        out = {}
+        for k, v in tree.items():
+            out.update(leaves(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: tree}
+
+
+def test_paper_guidance_is_the_paper():
     parser = ArgumentParser()
     parser.add_argument("--guidance", type=GuidanceConfig)
-    cfg = parser.instantiate(parser.parse_args(["--guidance", str(path)]))
-    guidance = cfg.guidance
-    assert isinstance(guidance, GuidanceConfig)
-    assert guidance == GuidanceConfig.from_dict(yaml.safe_load(path.read_text()))
+    path = RECIPES / "guidance" / "paper.yaml"
+    guidance = parser.instantiate(parser.parse_args(["--guidance", str(path)])).guidance
+    assert guidance == GuidanceConfig.from_dict(yaml.safe_load(path.read_text())) == paper_guidance()
+    assert guidance.modalities == ("intrinsics", "pose", "depth")
+    assert (guidance.encoder_depth, guidance.taps, guidance.fusion) == (4, (0, 1, 2, 3, 4), "zeroconv")
+    assert not guidance.shared_encoder
     with torch.device("meta"):
-        model = GCUT3R(gcut3r.get_preset("cut3r_224_linear"), guidance)
-    assert set(model.guidance.modalities) == set(guidance.modalities)
+        model = GCUT3R(gcut3r.get_preset("cut3r_512_dpt"), guidance)
+    stems = {n: m.stem.in_channels for n, m in model.guidance.modalities.items()}
+    assert stems == {"intrinsics": 3, "pose": 3, "depth": 2}  # X^K rays, X^P = t, X^D = [D; M]
+    widths = {m.stem.out_channels for m in model.guidance.modalities.values()}
+    assert widths == {768} and all(len(m.blocks) == 4 for m in model.guidance.modalities.values())
+    assert all(m.blocks[0].attn.num_heads == 12 for m in model.guidance.modalities.values())
+    assert len(model.guidance.zero_convs) == 5
 
 
-def test_each_axis_has_a_recipe():
-    names = {p.stem for p in FILES}
+def test_paper_recipe_explicit_values(capsys):
+    cfg = resolved(capsys, PAPER)
+    init = cfg["model"]["init_args"]
+    assert init["init_checkpoint"].endswith("cut3r_512_dpt_4_64.pth")
+    assert init["loss"]["rgb_weight"] == 0.0  # the paper's objective: L_point + L_pose
+    assert init["optim"]["lr"] == 1e-5
+    assert init["guidance"]["modality_args"]["pose"] == {"rotation": "none"}
+    data = cfg["data"]["init_args"]
+    assert data["num_views"] == 4
+    assert len(data["datasets"]) == 12 and {d["samples_per_epoch"] for d in data["datasets"]} == {10_000}
+    assert cfg["trainer"]["devices"] == 4
+
+
+@pytest.mark.parametrize("overlay", OVERLAYS, ids=[f"{p.parent.name}/{p.stem}" for p in OVERLAYS])
+def test_overlay_changes_only_what_it_names(overlay, capsys):
+    base = leaves(resolved(capsys, PAPER))
+    composed = leaves(resolved(capsys, PAPER, overlay))
+    named = set(leaves(yaml.safe_load(overlay.read_text())))
+
+    def is_named(path: str) -> bool:
+        return any(path == n or path.startswith(n + ".") or n.startswith(path + ".") for n in named)
+
+    changed = {p for p in base.keys() | composed.keys() if base.get(p, "<absent>") != composed.get(p, "<absent>")}
+    assert changed, f"{overlay.name} changes nothing"
+    assert changed - {"trainer.default_root_dir"}, f"{overlay.name} only moves the run"
+    unexpected = sorted(p for p in changed if not is_named(p))
+    assert not unexpected, f"{overlay.name} changes keys it does not name: {unexpected}"
+
+
+def test_overlays_write_to_their_own_folders():
+    roots = {}
+    for path in OVERLAYS:
+        root = (yaml.safe_load(path.read_text()).get("trainer") or {}).get("default_root_dir")
+        assert root, f"{path} must set trainer.default_root_dir (else it writes into the paper run's folder)"
+        assert root not in roots, f"{path} and {roots[root]} share {root}"
+        roots[root] = path
+    assert "runs/gcut3r_512" not in roots
+
+
+def test_each_axis_has_an_overlay():
+    names = {p.stem for p in OVERLAYS}
     assert {"fusion_conv", "fusion_pow3r", "taps_first", "taps_all12", "shared_encoder", "only_depth"} <= names
+    assert {"pose_canonical_rays", "official_rgb_loss", "stem_pre_conv", "shared_zero_conv", "exact_priors"} <= names
+    assert {"baseline_no_guidance", "size_224_linear"} <= names

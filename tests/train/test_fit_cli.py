@@ -58,6 +58,9 @@ def test_validate_logs_metrics_per_prior_combination(tmp_path):
         assert math.isfinite(float(m[f"val/none/{name}"])), name
         assert float(m[f"val/KPD/{name}"]) == float(m[f"val/none/{name}"]), name  # zero-init: exactly equal
     assert float(m["val/L2"]) == float(m["val/none/L2"])
+    # per dataset (one here): the same means, and the metric-unit L2 = normalised L2 x the GT scale
+    assert float(m["val/synthetic/none/L2/1"]) == pytest.approx(float(m["val/none/L2/1"]), rel=1e-6)
+    assert float(m["val/synthetic/KPD/L2m/3"]) == pytest.approx(float(m["val/KPD/L2m/3"]), rel=1e-6)
     trained = fit(tmp_path / "t", "--trainer.max_steps=4", "--model.init_args.optim.lr=0.01", checkpoint_every=4)
     ckpt = tmp_path / "t" / "ckpt" / "last.ckpt"
     after = fit(tmp_path / "v", "--trainer.limit_val_batches=1", f"--ckpt_path={ckpt}", subcommand="validate")
@@ -106,6 +109,8 @@ def test_non_finite_loss_skips_the_step(tmp_path, monkeypatch):
 
 
 def test_every_recipe_parses(tmp_path, capsys):
+    """The demo, the paper recipe and the demo overlays parse (the paper's overlays are checked
+    key by key in tests/guidance/test_guidance_recipes.py)."""
     from pathlib import Path
 
     from gcut3r.train.cli import run
@@ -113,9 +118,8 @@ def test_every_recipe_parses(tmp_path, capsys):
     root = Path(__file__).parents[2] / "recipes"
     paper = root / "gcut3r_512_all_priors.yaml"
     demo = root / "demo.yaml"
-    overlays = sorted((root / "ablations").glob("*.yaml"))
-    configs = [[demo], [paper]] + [[demo if p.stem.startswith("demo_") else paper, p] for p in overlays]
-    assert len(configs) >= 12
+    configs = [[demo], [paper]] + [[demo, p] for p in sorted((root / "ablations").glob("demo_*.yaml"))]
+    assert len(configs) >= 5
     for files in configs:
         args = ["fit"] + [x for f in files for x in ("--config", str(f))] + ["--print_config"]
         with pytest.raises(SystemExit) as exit_info:
@@ -123,10 +127,8 @@ def test_every_recipe_parses(tmp_path, capsys):
         assert exit_info.value.code in (None, 0), files
         printed = capsys.readouterr().out
         assert "class_path: gcut3r.train.module.GCUT3RModule" in printed, files
-        if files[-1].stem in ("fusion_conv", "demo_fusion_conv"):
+        if files[-1].stem == "demo_fusion_conv":
             assert "fusion: conv" in printed
-        if files[-1].stem == "taps_all12":
-            assert "- 11" in printed
 
 
 def test_start_up_errors_name_the_key(tmp_path):
@@ -191,3 +193,25 @@ def test_init_from_a_cut3r_checkpoint_starts_at_cut3r(tiny_dir):
     assert all(torch.equal(own[k], v) for k, v in official.items())
     assert all(torch.count_nonzero(zc.weight) == 0 for zc in module.model.guidance.zero_convs)
     assert module.parameter_counts["trainable"] == sum(p.numel() for p in module.model.guidance.parameters())
+
+
+def test_outputs_left_open_go_under_default_root_dir(tmp_path):
+    """A recipe that names no logger folder or checkpoint folder writes both under
+    trainer.default_root_dir, so an overlay moves a run by setting that key alone."""
+    fit(
+        tmp_path / "run",
+        "--trainer.max_steps=2",
+        "--trainer.logger=gcut3r.train.loggers.CSVLogger",
+        "--trainer.callbacks+=lightning.pytorch.callbacks.ModelCheckpoint",
+        "--trainer.callbacks.save_last=true",
+    )
+    assert (tmp_path / "run" / "csv" / "version_0" / "metrics.csv").is_file()
+    assert (tmp_path / "run" / "checkpoints" / "last.ckpt").is_file()
+    kept = tmp_path / "mine"
+    fit(
+        tmp_path / "run2",
+        "--trainer.max_steps=1",
+        "--trainer.logger=gcut3r.train.loggers.CSVLogger",
+        f"--trainer.logger.init_args.save_dir={kept}",
+    )
+    assert (kept / "csv" / "version_0" / "metrics.csv").is_file()  # a stated folder is kept

@@ -85,3 +85,66 @@ def test_missing_frames_drop_priors_after_the_first_view():
     assert all(bool(views[0]["priors"][n]["mask"].all()) for n in ("intrinsics", "pose", "depth"))
     later = [bool(m) for v in views[1:] for p in v.get("priors", {}).values() for m in p["mask"]]
     assert later.count(False) > 0
+
+
+def _mixed_metric_batch(scale: float = 7.0):
+    """Two samples of the same scene: sample 0 metric, sample 1 non-metric (its world x ``scale``)."""
+    batch = training_batch(batch=2)
+    out = []
+    for v in batch:
+        v = dict(v)
+        v["pts3d"] = v["pts3d"].clone()
+        v["depthmap"] = v["depthmap"].clone()
+        v["camera_pose"] = v["camera_pose"].clone()
+        for key in ("pts3d", "depthmap"):
+            v[key][1] = v[key][0] * scale
+        v["camera_pose"][1] = v["camera_pose"][0]
+        v["camera_pose"][1, :3, 3] *= scale
+        v["valid_mask"] = v["valid_mask"].clone()
+        v["valid_mask"][1] = v["valid_mask"][0]
+        v["is_metric"] = torch.tensor([True, False])
+        out.append(v)
+    return out
+
+
+def test_non_metric_samples_lose_metric_priors_by_default():
+    model = guided_tiny()
+    assert {n: m.metric for n, m in model.guidance.modalities.items()} == {
+        "intrinsics": False,
+        "pose": True,
+        "depth": True,
+    }
+    batch = _mixed_metric_batch()
+    views, _ = PriorSampler(model.guidance.modalities).apply(
+        batch, torch.Generator().manual_seed(0), combos=[["KPD", "KPD"]] * 3
+    )
+    for v in views:
+        assert v["priors"]["intrinsics"]["mask"].tolist() == [True, True]
+        assert v["priors"]["pose"]["mask"].tolist() == [True, False]
+        assert v["priors"]["depth"]["mask"].tolist() == [True, False]
+    kept, _ = PriorSampler(model.guidance.modalities, PriorSampling(non_metric="keep", simulate=False)).apply(
+        batch, torch.Generator().manual_seed(0), combos=[["KPD", "KPD"]] * 3
+    )
+    assert kept[1]["priors"]["depth"]["mask"].tolist() == [True, True]
+    assert torch.equal(kept[1]["priors"]["depth"]["depthmap"][1], batch[1]["depthmap"][1])  # its own units
+    with pytest.raises(ValueError, match="non_metric must be"):
+        PriorSampler(model.guidance.modalities, PriorSampling(non_metric="rescale"))
+
+
+def test_normalise_puts_a_non_metric_scene_at_unit_scale():
+    """The non-metric sample is the metric one scaled by 7: after 'normalise' its priors equal the
+    metric sample's priors divided by that sample's own mean point distance from camera 0."""
+    model = guided_tiny()
+    batch = _mixed_metric_batch(scale=7.0)
+    sampler = PriorSampler(model.guidance.modalities, PriorSampling(non_metric="normalise", simulate=False))
+    views, _ = sampler.apply(batch, torch.Generator().manual_seed(0), combos=[["PD", "PD"]] * 3)
+    centre = batch[0]["camera_pose"][0, :3, 3]
+    dist = [((v["pts3d"][0] - centre).norm(dim=-1) * v["valid_mask"][0]).sum() for v in batch]
+    f = float(sum(dist) / sum(v["valid_mask"][0].sum() for v in batch))
+    for v, raw in zip(views, batch, strict=True):
+        d = v["priors"]["depth"]["depthmap"]
+        torch.testing.assert_close(d[1], raw["depthmap"][0] / f, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(d[0], raw["depthmap"][0])  # the metric sample is untouched
+        t = v["priors"]["pose"]["camera_pose"][:, :3, 3]
+        torch.testing.assert_close(t[1], raw["camera_pose"][0, :3, 3] / f, rtol=1e-5, atol=1e-6)
+        assert torch.equal(v["depthmap"], raw["depthmap"])  # the loss's ground truth is unchanged

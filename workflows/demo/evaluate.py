@@ -1,4 +1,4 @@
-"""Held-out evaluation of one model under every prior combination (the paper's Table 4, in miniature).
+"""Held-out evaluation of one model under every prior combination (the paper's Table 3, in miniature).
 
 Letter legend: B batch, V views (4 in the table), H x W pixels. Every sequence is evaluated once per
 combination with the *exact* ground-truth priors of that combination, so the rows differ only in

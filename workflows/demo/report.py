@@ -1,4 +1,4 @@
-"""The demo's result table (shaped like the paper's Table 4), its JSON and Markdown files and a plot.
+"""The demo's result table (shaped like the paper's Table 3), its JSON and Markdown files and a plot.
 
 Rows: the 2^M prior combinations; columns: which priors are given (one column per modality,
 headed by its ``heading``, e.g. K, R,t, D), ``L2/1..V`` (normalised point-map error per view

@@ -7,7 +7,9 @@ Layout (``ROOT`` = e.g. ``data/bonn``)::
     ROOT/rgbd_bonn_dataset/rgbd_bonn_<seq>/groundtruth_110.txt   TUM rows 30..139 (row i = frame i)
 
 Sequences: balloon2, crowd2, crowd3, person_tracking2, synchronous (those present when
-``sequences`` is None). Frames and depth are paired by sorted order. Intrinsics: the dataset's
+``sequences`` is None; ``"all"``: every ``rgbd_bonn_*`` folder with an ``rgb_110`` subset). Frames
+and depth are paired by sorted order. GT depth as the official video-depth reader gives it: float64
+value / 5000, 0 = invalid. Intrinsics: the dataset's
 calibration (fx 542.822841, fy 542.576870, cx 315.593520, cy 237.756098). The GT poses are the
 dataset's motion-capture poses as prepared (used as pose priors only; video depth does not score
 poses).
@@ -19,16 +21,26 @@ from pathlib import Path
 
 import numpy as np
 
-from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, png_depth, require_dir
+from gcut3r.eval.benchmarks.base import (
+    BenchmarkError,
+    Frame,
+    Sequence,
+    SequenceChoice,
+    official_png_depth,
+    require_dir,
+)
 from gcut3r.io.tum import read_tum as read_trajectory
 
 BONN_SEQUENCES = ("balloon2", "crowd2", "crowd3", "person_tracking2", "synchronous")
 K_BONN = np.array([[542.822841, 0, 315.593520], [0, 542.576870, 237.756098], [0, 0, 1]])
 
 
-def read_bonn(root: str | Path, sequences: list[str] | None = None) -> list[Sequence]:
+def read_bonn(root: str | Path, sequences: SequenceChoice = None) -> list[Sequence]:
     base = require_dir(Path(root) / "rgbd_bonn_dataset", "Bonn")
-    names = sequences or [s for s in BONN_SEQUENCES if (base / f"rgbd_bonn_{s}").is_dir()]
+    if sequences == "all":
+        names = sorted(d.name.removeprefix("rgbd_bonn_") for d in base.glob("rgbd_bonn_*") if (d / "rgb_110").is_dir())
+    else:
+        names = list(sequences or [s for s in BONN_SEQUENCES if (base / f"rgbd_bonn_{s}").is_dir()])
     out = []
     for name in names:
         d = require_dir(base / f"rgbd_bonn_{name}", f"Bonn sequence {name}")
@@ -44,7 +56,7 @@ def read_bonn(root: str | Path, sequences: list[str] | None = None) -> list[Sequ
             Frame(image=im, timestamp=float(i), depth=dp, K=K_BONN.copy(), c2w=T)
             for i, (im, dp, T) in enumerate(zip(images, depths, poses, strict=True))
         ]
-        out.append(Sequence("bonn", name, frames, read_depth=png_depth(1 / 5000), max_depth=70.0))
+        out.append(Sequence("bonn", name, frames, read_depth=official_png_depth(5000), max_depth=70.0))
     if not out:
         raise BenchmarkError(f"no Bonn sequences ({', '.join(BONN_SEQUENCES)}) under {base}")
     return out

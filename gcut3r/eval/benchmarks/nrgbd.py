@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, png_depth, require_dir
+from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, SequenceChoice, png_depth, require_dir, wanted
 
 K_NRGBD = np.array([[554.2562584220408, 0, 320.0], [0, 554.2562584220408, 240.0], [0, 0, 1]])
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -35,11 +35,11 @@ def read_nrgbd_poses(path: Path) -> list[np.ndarray | None]:
     return out
 
 
-def read_nrgbd(root: str | Path, kf_every: int = 500, sequences: list[str] | None = None) -> list[Sequence]:
+def read_nrgbd(root: str | Path, kf_every: int = 500, sequences: SequenceChoice = None) -> list[Sequence]:
     root = require_dir(Path(root), "NRGBD")
     out = []
     for scene in sorted(p for p in root.iterdir() if p.is_dir()):
-        if sequences and scene.name not in sequences:
+        if not wanted(scene.name, sequences):
             continue
         images = require_dir(scene / "images", f"NRGBD scene {scene.name}")
         n = len(list(images.iterdir()))

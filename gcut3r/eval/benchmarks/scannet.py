@@ -10,7 +10,9 @@ Layout (``ROOT`` = e.g. ``data/scannetv2``)::
 
 Frames with non-finite GT poses (ScanNet has a few) keep ``c2w = None``. Depth maps are at the
 depth camera's resolution; the evaluation resizes them to the model input (their field of view
-matches the colour image's to within a few pixels) and resizes predictions to them.
+matches the colour image's to within a few pixels) and resizes predictions to them. They are read
+as float64 value / 1000 (0 = invalid), the rule of the official Bonn / KITTI video-depth readers
+(the official code has no ScanNet video depth).
 """
 
 from __future__ import annotations
@@ -19,15 +21,23 @@ from pathlib import Path
 
 import numpy as np
 
-from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, png_depth, require_dir
+from gcut3r.eval.benchmarks.base import (
+    BenchmarkError,
+    Frame,
+    Sequence,
+    SequenceChoice,
+    official_png_depth,
+    require_dir,
+    wanted,
+)
 from gcut3r.io.tables import read_matrix
 
 
-def read_scannet(root: str | Path, sequences: list[str] | None = None) -> list[Sequence]:
+def read_scannet(root: str | Path, sequences: SequenceChoice = None) -> list[Sequence]:
     root = require_dir(Path(root), "ScanNet")
     out = []
     for scene in sorted(p for p in root.iterdir() if p.is_dir()):
-        if sequences and scene.name not in sequences:
+        if not wanted(scene.name, sequences):
             continue
         images = sorted(require_dir(scene / "color_90", f"ScanNet scene {scene.name}").glob("*.jpg"))
         rows = read_matrix(scene / "pose_90.txt", (-1, 16))
@@ -49,7 +59,7 @@ def read_scannet(root: str | Path, sequences: list[str] | None = None) -> list[S
                     c2w=T if np.isfinite(T).all() else None,
                 )
             )
-        out.append(Sequence("scannet", scene.name, frames, read_depth=png_depth(1e-3), max_depth=70.0))
+        out.append(Sequence("scannet", scene.name, frames, read_depth=official_png_depth(1000), max_depth=70.0))
     if not out:
         raise BenchmarkError(f"no ScanNet scenes under {root}")
     return out

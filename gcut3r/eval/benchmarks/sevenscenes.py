@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, png_depth, require_dir
+from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, SequenceChoice, png_depth, require_dir, wanted
 from gcut3r.io.tables import read_matrix
 
 K_7SCENES = np.array([[525.0, 0, 320.0], [0, 525.0, 240.0], [0, 0, 1]])
 
 
-def read_7scenes(root: str | Path, kf_every: int = 200, sequences: list[str] | None = None) -> list[Sequence]:
+def read_7scenes(root: str | Path, kf_every: int = 200, sequences: SequenceChoice = None) -> list[Sequence]:
     """Every test sequence (``<scene>/seq-XX``), keyframes only; ``sequences`` filters by name."""
     root = require_dir(Path(root), "7-Scenes")
     out = []
@@ -35,7 +35,7 @@ def read_7scenes(root: str | Path, kf_every: int = 200, sequences: list[str] | N
         for line in split.read_text().split():
             digits = "".join(c for c in line if c.isdigit())
             name = f"{scene.name}/seq-{digits.zfill(2)}"
-            if sequences and name not in sequences:
+            if not wanted(name, sequences):
                 continue
             seq_dir = require_dir(scene / f"seq-{digits.zfill(2)}", f"7-Scenes sequence {name}")
             n = len([f for f in seq_dir.iterdir() if "color" in f.name])

@@ -6,7 +6,10 @@ Layout (``ROOT`` = e.g. ``data/sintel``)::
     ROOT/training/depth/<seq>/frame_0001.dpt          float32 depth (tag 202021.25, int32 W, H, data)
     ROOT/training/camdata_left/<seq>/frame_0001.cam   tag, 3x3 K (float64), 3x4 world-to-camera
 
-Relative pose uses 14 sequences (:data:`SINTEL_RELPOSE`); c2w = inverse of the padded extrinsic.
+``sequences`` None reads the 14 sequences of the official relative-pose protocol
+(:data:`SINTEL_RELPOSE`, those present); ``"all"`` every sequence folder of ``training/final``
+(the official video-depth protocol: the 23 training sequences). c2w = inverse of the padded
+extrinsic. GT depth stays float32, as the official reader gives it.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, require_dir
+from gcut3r.eval.benchmarks.base import BenchmarkError, Frame, Sequence, SequenceChoice, require_dir
 
 TAG = 202021.25
 SINTEL_RELPOSE = (
@@ -67,10 +70,13 @@ def write_cam(path: Path, K: np.ndarray, c2w: np.ndarray) -> None:
         np.linalg.inv(c2w)[:3].astype(np.float64).tofile(f)
 
 
-def read_sintel(root: str | Path, sequences: list[str] | None = None) -> list[Sequence]:
+def read_sintel(root: str | Path, sequences: SequenceChoice = None) -> list[Sequence]:
     base = require_dir(Path(root) / "training", "Sintel")
     final = require_dir(base / "final", "Sintel")
-    names = sequences or [s for s in SINTEL_RELPOSE if (final / s).is_dir()]
+    if sequences == "all":
+        names = sorted(d.name for d in final.iterdir() if d.is_dir())
+    else:
+        names = list(sequences or [s for s in SINTEL_RELPOSE if (final / s).is_dir()])
     out = []
     for name in names:
         images = sorted(require_dir(final / name, f"Sintel {name}").glob("frame_*.png"))

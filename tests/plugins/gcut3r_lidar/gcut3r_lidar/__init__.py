@@ -58,6 +58,7 @@ class LidarModality(Modality):
     inputs = ("points",)
     gt_keys = ("depthmap",)
     in_channels = 2
+    metric = True  # ranges in metres
     noise = {"rel": "relative std of the measured range", "drop": "share of returns lost (0..1)"}
     file_help = "folder of per-frame (P, 3) 'u v z' point lists (.npy / .txt) named like the images"
 
