@@ -168,7 +168,6 @@ def _guidance_flops(model: CUT3R, h: int, w: int, priors: Sequence[str]) -> dict
     cfg = guidance.config
     n = h * w
     taps = cfg.taps
-    levels = guidance.levels()
     out: dict[str, int] = {}
     if cfg.fusion == "pow3r":
         fusion = 0
@@ -184,7 +183,7 @@ def _guidance_flops(model: CUT3R, h: int, w: int, priors: Sequence[str]) -> dict
             )
         out["guidance/fusion"] = fusion
         return out
-    used_blocks = max(levels)
+    used_blocks = guidance.used_levels() - 1
     present = frozenset(priors)
     for name in priors:
         m = guidance.modalities[name]
@@ -195,14 +194,30 @@ def _guidance_flops(model: CUT3R, h: int, w: int, priors: Sequence[str]) -> dict
             p = model.config.patch_size
             pre = _conv(m.pre_conv[0], h * p, w * p)
         out[f"guidance/{name}"] = encode + pre + _conv(m.stem, h, w) + own
-    convs = guidance.zero_convs  # one per tap, or one shared by every tap
-    fusion = sum(
-        _linear(convs[k % len(convs)], n) for k, t in enumerate(taps) if any(guidance._feeds(m, t) for m in priors)
-    )
+    # the shared encoder encodes the sum of every present stem once: every tap gets a residual
+    shared = cfg.shared_encoder
+    fed = [k for k, t in enumerate(taps) if shared or any(guidance._feeds(m, t) for m in priors)]
+    fusion = 0
+    # one conv per tap and stream, or one per stream shared by every tap; the pooled streams act
+    # on one token (the mean over N is element-wise work, not counted)
+    for convs, tokens in ((guidance.zero_convs, n), *((c, 1) for c in _pooled_convs(guidance))):
+        if len(convs):
+            fusion += sum(_linear(convs[k % len(convs)], tokens) for k in fed)
+    if cfg.encoder_fusion and (shared or any(guidance._feeds_encoder(m) for m in priors)):
+        fusion += _linear(guidance.encoder_conv, n)
     if cfg.shared_encoder:
         fusion += sum(block_flops(b, n) for b in guidance.shared_blocks[:used_blocks])
     out["guidance/fusion"] = fusion
     return out
+
+
+def _pooled_convs(guidance: nn.Module) -> list[nn.ModuleList]:
+    """The fusion layers of the pooled streams (pose token, state) that the model has."""
+    return [getattr(guidance, a) for a in ("pose_token_convs", "state_convs") if hasattr(guidance, a)]
+
+
+#: Attributes of :class:`gcut3r.guidance.fusion.Guidance` counted as ``guidance/fusion``.
+FUSION_PARTS = ("zero_convs", "shared_blocks", "pose_token_convs", "state_convs", "encoder_conv")
 
 
 def parameter_counts(model: nn.Module) -> dict[str, int]:
@@ -234,7 +249,7 @@ def parameter_counts(model: nn.Module) -> dict[str, int]:
                 else 0
             )
             out[f"guidance/{name}"] = _count(modality) + extra
-        fusion = sum(_count(getattr(guidance, a)) for a in ("zero_convs", "shared_blocks") if hasattr(guidance, a))
+        fusion = sum(_count(getattr(guidance, a)) for a in FUSION_PARTS if hasattr(guidance, a))
         out["guidance/fusion"] = fusion
     return out
 

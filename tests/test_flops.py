@@ -52,8 +52,37 @@ def test_backbone_flops_equal_a_counted_pass(preset):
         dict(taps=(1, 3)),
         dict(zero_conv="shared"),
         dict(stem_pre_conv=8),
+        dict(streams=("image", "pose_token")),
+        dict(streams=("image", "state")),
+        dict(streams=("pose_token", "state"), zero_conv="shared"),
+        dict(encoder_fusion=True),
+        dict(encoder_fusion=True, taps=()),
+        dict(tap_levels=(4, 4, 4, 4)),
+        dict(taps=(1, 3), tap_levels=(2, 2)),
+        dict(
+            shared_encoder=True, streams=("image", "pose_token", "state"), encoder_fusion=True, tap_levels=(1, 1, 2, 2)
+        ),
+        dict(streams=("image", "state"), encoder_fusion=True, modality_args={"depth": {"taps": (0,)}}),
+        dict(shared_encoder=True, encoder_fusion=True, modality_args={"depth": {"taps": (0,)}}),
     ],
-    ids=["zeroconv", "shared", "pow3r", "taps", "one-zeroconv", "pre-conv"],
+    ids=[
+        "zeroconv",
+        "shared",
+        "pow3r",
+        "taps",
+        "one-zeroconv",
+        "pre-conv",
+        "streams-pose-token",
+        "streams-state",
+        "streams-pooled-one-zeroconv",
+        "encoder-fusion",
+        "encoder-fusion-only",
+        "tap-levels-last",
+        "tap-levels-low",
+        "shared-encoder-all",
+        "restricted-modality",
+        "shared-encoder-restricted-modality",
+    ],
 )
 @pytest.mark.parametrize("priors", [("depth",), ("intrinsics", "pose", "depth")], ids=["depth", "all"])
 def test_guidance_flops_equal_a_counted_pass(kw, priors):
@@ -66,6 +95,28 @@ def test_parameter_counts_add_up():
     counts = parameter_counts(model)
     assert sum(counts.values()) == sum(p.numel() for p in model.parameters())
     assert counts["guidance/depth"] > 0 and counts["guidance/fusion"] == 4 * (16 * 16 + 16)
+
+
+@pytest.mark.parametrize(
+    "kw, extra",
+    [
+        (dict(streams=("image", "pose_token", "state")), 2 * 4 * (16 * 16 + 16)),  # 2 pooled streams x 4 taps
+        (dict(streams=("image", "state"), zero_conv="shared"), 16 * 16 + 16),  # one state conv for every tap
+        (dict(encoder_fusion=True), 16 * 64 + 64),  # C -> E
+        (dict(tap_levels=(4, 4, 4, 4)), 0),
+    ],
+    ids=["streams", "state-shared", "encoder-fusion", "tap-levels"],
+)
+def test_placement_parameters(kw, extra):
+    same_convs = {k: v for k, v in kw.items() if k == "zero_conv"}
+    base = parameter_counts(GCUT3R(gcut3r.get_preset("cut3r_tiny_linear"), tiny_guidance(**same_convs)))
+    model = GCUT3R(gcut3r.get_preset("cut3r_tiny_linear"), tiny_guidance(**kw))
+    counts = parameter_counts(model)
+    assert sum(counts.values()) == sum(p.numel() for p in model.parameters())
+    assert counts["guidance/fusion"] - base["guidance/fusion"] == extra
+    assert {k: v for k, v in counts.items() if k != "guidance/fusion"} == {
+        k: v for k, v in base.items() if k != "guidance/fusion"
+    }
 
 
 def test_info_cli_on_the_released_preset(capsys):

@@ -1,6 +1,7 @@
 """The ``gcut3r`` console script: the library's verbs (:mod:`gcut3r.cli`) plus the application's.
 
 ``gcut3r demo``     the prior ablation in miniature: synthetic shards -> fit -> table (CPU, no download)
+``gcut3r ablate``   a grid of training runs (axes of recipe overlays x seeds) -> table with 95 % intervals
 ``gcut3r shards convert | synthetic | info``   build and inspect shard directories (``datamodules/FORMAT.md``)
 
 and, from the library (:mod:`gcut3r.cli`):
@@ -51,7 +52,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def add_app_verbs(sub: argparse._SubParsersAction) -> None:
-    """``demo`` and ``shards``."""
+    """``demo``, ``ablate`` and ``shards``."""
     demo = sub.add_parser(
         "demo", help="synthetic shards -> fit the tiny G-CUT3R -> table of the prior combinations (CPU, ~7 min)"
     )
@@ -75,6 +76,9 @@ def add_app_verbs(sub: argparse._SubParsersAction) -> None:
         "fit_args", nargs="*", help="extra `gcut3r fit` arguments after --, e.g. -- --trainer.max_steps=50"
     )
     demo.set_defaults(func=_demo)
+    from workflows.ablate.cli import add_parser as add_ablate
+
+    add_ablate(sub)
     sub.add_parser("shards", help="convert datasets / render synthetic scenes into shards: gcut3r shards --help")
 
 

@@ -234,10 +234,12 @@ class CUT3R(nn.Module):
             need_state: Compute the new state. The state decoder's last layer feeds only the new
                 state, so it is skipped when False (the last view of a sequence whose state is
                 not returned).
-            guidance: Residuals for the image tokens (not the pose token, not the state) at
-                decoder positions: ``before[p]`` (B, N, D) is added before block p (p = depth: after
-                the last block, before ``dec_norm``), ``inside[p]`` inside block p after
-                cross-attention. Plain CUT3R passes None.
+            guidance: Residuals at decoder positions (see :class:`DecoderGuidance`): for the image
+                tokens ``before[p]`` (B, N, D) is added before block p (p = depth: after the last
+                block, before ``dec_norm``), ``inside[p]`` inside block p after cross-attention;
+                ``pose_token[p]`` (B, 1, D) to the pose token and ``state[p]`` (B, 1 or S, D) to
+                the state tokens before block p. Its ``encoder`` entry is applied by the caller.
+                Plain CUT3R passes None.
 
         Returns:
             new state tokens (B, S, D) (``dec_norm_state`` applied; None if not needed) and the
@@ -250,12 +252,14 @@ class CUT3R(nn.Module):
         xpos = torch.cat([pose_pos, pos], dim=1)
         s, spos = state.state_feat, state.state_pos
         outputs: list[Tensor] = [feat]
-        before = guidance.before if guidance is not None else {}
-        inside = guidance.inside if guidance is not None else {}
+        g = guidance if guidance is not None else DecoderGuidance()
+        before, inside, pose_res, state_res = g.before, g.inside, g.pose_token, g.state
         last = len(self.dec_blocks) - 1
         for layer, (blk_state, blk_img) in enumerate(zip(self.dec_blocks_state, self.dec_blocks, strict=True)):
-            if layer in before:
-                x = _add_to_image_tokens(x, before[layer])
+            if layer in before or layer in pose_res:
+                x = _add_to_tokens(x, before.get(layer), pose_res.get(layer))
+            if layer in state_res:
+                s = s + state_res[layer]
             inject = _pad_pose_token(inside[layer]) if layer in inside else None
             run_state = need_state or layer < last
             if self._ckpt("decoder"):
@@ -266,8 +270,10 @@ class CUT3R(nn.Module):
                 x = blk_img(x, s, xpos, spos, inject)
             s = s_new
             outputs.append(x)
-        if last + 1 in before:
-            x = _add_to_image_tokens(x, before[last + 1])
+        if last + 1 in before or last + 1 in pose_res:
+            x = _add_to_tokens(x, before.get(last + 1), pose_res.get(last + 1))
+        if need_state and last + 1 in state_res:
+            s = s + state_res[last + 1]
         outputs[-1] = self.dec_norm(x)
         return (self.dec_norm_state(s) if need_state else None), outputs
 
@@ -299,18 +305,23 @@ class CUT3R(nn.Module):
         learned_pose_token: bool,
         update_state: bool = True,
     ) -> tuple[list[Tensor], RecurrentState]:
-        """Steps 2, 3 and 5 of one view: the heads' input tokens and the next state.
+        """Steps 2, 3 and 5 of one view: the heads' input tokens and the next state. The view's
+        guidance (:meth:`view_guidance`) is computed first: its ``encoder`` residual, if any, is
+        added to f_i before the pose-memory query is taken, so the pose token, both decoders, the
+        memory write and the heads all read the guided f_i.
 
         Returns:
             ``[f_i (B, N, E), mid (B, N, D), late (B, N, D), last (B, 1 + N, D)]`` and the new state
             (the input state if ``update_state`` is False).
         """
+        guidance, context = self.view_guidance(view, state, advance=update_state)
+        if guidance is not None and guidance.encoder is not None:
+            feat = feat + guidance.encoder  # early fusion: everything below reads the guided f_i
         query = feat.mean(dim=1, keepdim=True)
         if learned_pose_token:
             pose_feat = self.pose_token.expand(feat.shape[0], -1, -1)
         else:
             pose_feat = self.pose_retriever.inquire(query, state.mem)
-        guidance, context = self.view_guidance(view, state, advance=update_state)
         new_state_feat, dec = self.decode(state, feat, pos, pose_feat, need_state=update_state, guidance=guidance)
         depth = self.config.dec_depth
         head_input = [dec[0], dec[depth * 2 // 4][:, 1:], dec[depth * 3 // 4][:, 1:], dec[depth]]
@@ -454,20 +465,35 @@ class CUT3R(nn.Module):
 
 @dataclass
 class DecoderGuidance:
-    """Residuals for the image tokens of the image decoder at decoder positions.
+    """Residuals that prior guidance adds to CUT3R's streams for one view (B batch, N image tokens,
+    S state tokens, E encoder width, D decoder width; position p = before decoder block p, p =
+    depth: after the last block). Every entry is optional; None or empty = plain CUT3R there.
 
     Attributes:
         before: {p: (B, N, D)} added to the image tokens before block p (p = depth: after the last).
         inside: {p: (B, N, D)} added inside block p after cross-attention, before its MLP.
+        pose_token: {p: (B, 1, D)} added to the pose token before block p (p = depth: before
+            ``dec_norm``).
+        state: {p: (B, 1, D) or (B, S, D)} added to the state tokens (broadcast over S) before
+            state-decoder block p, so both decoders read it in layer p (p = depth: the new state,
+            before ``dec_norm_state``).
+        encoder: (B, N, E) added to the encoder features f_i before anything reads them (the
+            pose-memory query, ``decoder_embed``, the heads' first input).
     """
 
     before: dict[int, Tensor] = field(default_factory=dict)
     inside: dict[int, Tensor] = field(default_factory=dict)
+    pose_token: dict[int, Tensor] = field(default_factory=dict)
+    state: dict[int, Tensor] = field(default_factory=dict)
+    encoder: Tensor | None = None
 
 
-def _add_to_image_tokens(x: Tensor, residual: Tensor) -> Tensor:
-    """x (B, 1 + N, D) with the pose token first; residual (B, N, D) -> x with image tokens shifted."""
-    return torch.cat([x[:, :1], x[:, 1:] + residual], dim=1)
+def _add_to_tokens(x: Tensor, image: Tensor | None, pose: Tensor | None) -> Tensor:
+    """x (B, 1 + N, D) with the pose token first; image (B, N, D) and pose (B, 1, D) residuals
+    (either may be None) -> x with those tokens shifted."""
+    head = x[:, :1] if pose is None else x[:, :1] + pose
+    tail = x[:, 1:] if image is None else x[:, 1:] + image
+    return torch.cat([head, tail], dim=1)
 
 
 def _pad_pose_token(residual: Tensor) -> Tensor:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from gcut3r.errors import ConfigError
+from gcut3r.guidance.placement import IMAGE, check_combination, check_streams, check_tap_levels
 
 FusionKind = Literal["zeroconv", "conv", "pow3r"]
 
@@ -28,11 +29,22 @@ class GuidanceConfig:
         encoder_depth: Blocks of each modality's ViT encoder (paper: 4).
         num_heads: Heads of those encoders (default: the decoder's, 12 for the released models).
         mlp_ratio: MLP width of those blocks as a multiple of ``embed_dim``.
-        taps: Decoder positions where guidance is added to the image tokens; position p is "before
-            decoder block p" (p = dec_depth: after the last block). Default (0, 1, 2, 3, 4): before
-            the first block and after each of the next four (paper). Taps read feature levels
-            spread evenly over each modality's encoder (level 0 = stem, level j = after block j):
-            round(k * depth / (T - 1)) for the k-th of T taps, the last level for a single tap.
+        taps: Decoder positions where guidance is added (to the streams of ``streams``); position p
+            is "before decoder block p" (p = dec_depth: after the last block). Default (0, 1, 2, 3,
+            4): before the first block and after each of the next four (paper). Empty only with
+            ``encoder_fusion`` (early fusion alone).
+        tap_levels: Prior-encoder level read by each tap, one per tap (0 = stem tokens, j = after
+            block j, at most ``encoder_depth``), e.g. ``[4, 4, 4, 4, 4]``: every tap reads the full
+            prior ViT. None (default): levels spread evenly, round(k * depth / (T - 1)) for the
+            k-th of T taps, the last level for a single tap.
+        streams: Decoder streams that receive the residual at each tap: ``image`` (default, the
+            paper: the image tokens), ``pose_token`` (the pose token prepended to them: pooled
+            guidance through its own ZeroConv) and ``state`` (the state tokens: pooled guidance
+            through its own ZeroConv, broadcast over them); see ``gcut3r/guidance/placement.py``.
+        encoder_fusion: Also (or, with ``taps: []``, only) add the guidance, through a ZeroConv to
+            the encoder width, to the image encoder's output f_i before the decoder's input
+            projection; the pose-memory query, both decoders (so the state update) and the
+            heads' first input then read the guided f_i.
         fusion: ``"zeroconv"`` (paper: zero-initialised 1x1 conv per tap on the summed features),
             ``"conv"`` (same layer with PyTorch's default init: the paper's "w/o ZeroConv"
             ablation) or ``"pow3r"`` (Pow3R-style: per-modality patch-MLP embeddings, no modality
@@ -40,9 +52,10 @@ class GuidanceConfig:
             cross-attention and before its MLP, default init; see ``gcut3r/guidance/fusion.py``).
         shared_encoder: One ViT encoder for all modalities (each keeps its own stem; stems of the
             present priors are summed, then encoded once) instead of one per modality.
-        zero_conv: ``"per_tap"`` (default: one zero-initialised 1x1 conv per tap) or ``"shared"``
-            (one conv applied at every tap). The paper speaks of "a ZeroConv layer" and fuses five
-            times, which reads either way; ControlNet, which it cites, uses one per injection.
+        zero_conv: ``"per_tap"`` (default: one zero-initialised 1x1 conv per tap and stream) or
+            ``"shared"`` (one conv per stream applied at every tap). The paper speaks of "a
+            ZeroConv layer" and fuses five times, which reads either way; ControlNet, which it
+            cites, uses one per injection. The encoder fusion always has its own layer.
         stem_pre_conv: Channels of a full-resolution 3x3 conv + GELU before each modality's
             16x16 patch stem (0 = none, the default: one patch conv per modality). The paper's
             stems output F in R^{C x H x W}, which may mean a full-resolution layer before the ViT.
@@ -60,6 +73,9 @@ class GuidanceConfig:
     shared_encoder: bool = False
     zero_conv: Literal["per_tap", "shared"] = "per_tap"
     stem_pre_conv: int = 0
+    streams: tuple[str, ...] = (IMAGE,)
+    encoder_fusion: bool = False
+    tap_levels: tuple[int, ...] | None = None
     depth: int | None = None
 
     def __post_init__(self) -> None:
@@ -79,8 +95,14 @@ class GuidanceConfig:
             raise ConfigError(f"modalities has duplicates: {self.modalities}")
         if not self.modalities:
             raise ConfigError("modalities is empty; a G-CUT3R model needs at least one prior (or use plain CUT3R)")
-        if not self.taps or list(self.taps) != sorted(set(self.taps)) or self.taps[0] < 0:
-            raise ConfigError(f"taps must be non-empty, sorted, unique and >= 0, got {self.taps}")
+        self.streams = check_streams(self.streams)
+        self.encoder_fusion = bool(self.encoder_fusion)
+        if self.tap_levels is not None:
+            self.tap_levels = tuple(int(t) for t in self.tap_levels)
+        if not self.taps and not self.encoder_fusion:
+            raise ConfigError("taps is empty: give decoder positions, or set encoder_fusion true for early fusion only")
+        if list(self.taps) != sorted(set(self.taps)) or (self.taps and self.taps[0] < 0):
+            raise ConfigError(f"taps must be sorted, unique and >= 0, got {self.taps}")
         if self.fusion not in ("zeroconv", "conv", "pow3r"):
             raise ConfigError(f"fusion must be 'zeroconv', 'conv' or 'pow3r', got {self.fusion!r}")
         if self.fusion == "pow3r" and self.shared_encoder:
@@ -93,6 +115,8 @@ class GuidanceConfig:
             raise ConfigError("fusion='pow3r' embeds priors with its own patch MLPs; set stem_pre_conv 0")
         if self.encoder_depth < 0:
             raise ConfigError(f"encoder_depth must be >= 0, got {self.encoder_depth}")
+        check_tap_levels(self.tap_levels, self.taps, self.encoder_depth)
+        check_combination(self.fusion, self.streams, self.encoder_fusion, self.tap_levels, self.taps)
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -102,7 +126,9 @@ class GuidanceConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GuidanceConfig:
         """A config from :meth:`to_dict` output (checkpoints written before the rename store the
-        block count as ``depth``: read silently as ``encoder_depth``)."""
+        block count as ``depth``: read silently as ``encoder_depth``; those written before the
+        placement fields ``streams``, ``encoder_fusion`` and ``tap_levels`` get their defaults,
+        which are what those models did)."""
         data = dict(data)
         if "depth" in data and "encoder_depth" not in data:
             data["encoder_depth"] = data.pop("depth")

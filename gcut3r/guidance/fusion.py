@@ -1,16 +1,22 @@
 """Guidance: builds the modality plugins and fuses their features into CUT3R's decoder.
 
-Letter legend: B batch, N image tokens, C modality width, D decoder width, p patch size.
+Letter legend: B batch (B' the samples that carry at least one prior), N image tokens, S state
+tokens, C modality width, E encoder width, D decoder width, p patch size.
 
 Per view, for every tap t (a decoder position) and the samples that carry at least one prior:
 
-    G_t = sum over present modalities m feeding t of  mask_m * F_{m, level(t)}      (B, N, C)
+    G_t = sum over present modalities m feeding t of  mask_m * F_{m, level(t)}      (B', N, C)
 
-(level 0 = the stem tokens, level j = after block j of the modality's ViT; see ``Guidance.levels``)
-    residual_t = ZeroConv_t(G_t)                                                 (B, N, D)
+(level 0 = the stem tokens, level j = after block j of the modality's ViT; see ``Guidance.levels``
+and ``GuidanceConfig.tap_levels``)
 
-and the decoder adds residual_t to the image tokens before block t (not to the pose token, not to
-the state). Samples without any prior get no residual. Fusion variants (``GuidanceConfig.fusion``):
+    residual_t = ZeroConv_t(G_t)                                                 (B', N, D)
+
+and the decoder adds residual_t to the image tokens before block t. That is the paper; the
+placement axes (``GuidanceConfig.streams``: also or instead the pose token and the state, from
+the pooled G_t; ``GuidanceConfig.encoder_fusion``: into the encoder output) are documented with
+their shapes in ``gcut3r/guidance/placement.py``. Samples without any prior get no residual.
+Fusion variants (``GuidanceConfig.fusion``):
 
 * ``zeroconv`` — the paper: per-modality ViT encoders, per-tap zero-initialised 1x1 convs
   (``GuidanceConfig.zero_conv="shared"``: one conv for every tap);
@@ -30,7 +36,6 @@ conv before every modality's patch stem.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -44,6 +49,7 @@ from gcut3r.errors import ConfigError
 from gcut3r.guidance.config import GuidanceConfig
 from gcut3r.guidance.errors import PriorError
 from gcut3r.guidance.modality import PriorContext
+from gcut3r.guidance.placement import IMAGE, POSE_TOKEN, STATE, default_levels
 from gcut3r.guidance.registry import create_modality, get_modality_class, list_modalities
 from gcut3r.layers.block import Block
 from gcut3r.layers.mlp import Mlp
@@ -85,7 +91,7 @@ class Guidance(nn.Module):
         width = config.embed_dim or dim
         heads = config.num_heads or backbone.dec_num_heads
         limit = backbone.dec_depth - 1 if config.fusion == "pow3r" else backbone.dec_depth
-        if config.taps[-1] > limit:
+        if config.taps and config.taps[-1] > limit:
             raise ConfigError(
                 f"tap position {config.taps[-1]} is beyond the decoder: positions go from 0 (before the first "
                 f"block) to {limit} for dec_depth {backbone.dec_depth} and fusion {config.fusion!r}"
@@ -133,10 +139,20 @@ class Guidance(nn.Module):
                 {n: nn.ModuleList(Mlp(dim, dim, dim) for _ in config.taps) for n in modalities}
             )
         else:
-            count = len(config.taps) if config.zero_conv == "per_tap" else 1
-            self.zero_convs = nn.ModuleList(
-                ZeroConv(width, dim, zero_init=config.fusion == "zeroconv") for _ in range(count)
-            )
+            zero = config.fusion == "zeroconv"
+            count = len(config.taps) if config.zero_conv == "per_tap" else min(1, len(config.taps))
+
+            def convs(stream: str) -> nn.ModuleList:
+                n = count if stream in config.streams else 0
+                return nn.ModuleList(ZeroConv(width, dim, zero_init=zero) for _ in range(n))
+
+            self.zero_convs = convs(IMAGE)  # empty when the image tokens get no residual
+            if POSE_TOKEN in config.streams:
+                self.pose_token_convs = convs(POSE_TOKEN)
+            if STATE in config.streams:
+                self.state_convs = convs(STATE)
+            if config.encoder_fusion:
+                self.encoder_conv = ZeroConv(width, backbone.enc_embed_dim, zero_init=zero)
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -221,7 +237,7 @@ class Guidance(nn.Module):
         if self.config.fusion == "pow3r":
             return DecoderGuidance(inside=self._pow3r(maps, present, b)), new_context
         grid = (view.size[0] // self.patch_size, view.size[1] // self.patch_size)
-        return DecoderGuidance(before=self._zeroconv(maps, present, any_prior, grid)), new_context
+        return self._zeroconv(maps, present, any_prior, grid), new_context
 
     def _first_view_rule(self, active: Mapping[str, Any], present: dict[str, Tensor], ctx: PriorContext) -> None:
         """Refuse a prior with ``needs_first_view`` on a later view of a sample whose first view
@@ -245,40 +261,79 @@ class Guidance(nn.Module):
             ctx.sequence[key] = carried
 
     def levels(self) -> list[int]:
-        """Feature level read by each tap: spread evenly over the encoder so that every block is
-        used, ``round(k * depth / (T - 1))`` for the k-th of T taps (T = 1: the last level). With the
-        paper's 5 taps and 4 blocks: levels 0 (stem), 1, 2, 3, 4."""
-        depth, n = self.config.encoder_depth, len(self.config.taps)
-        if n == 1:
-            return [depth]
-        return [math.floor(k * depth / (n - 1) + 0.5) for k in range(n)]
+        """Feature level read by each tap: ``GuidanceConfig.tap_levels``, or by default spread
+        evenly over the encoder so that every block is used, ``round(k * depth / (T - 1))`` for the
+        k-th of T taps (T = 1: the last level). With the paper's 5 taps and 4 blocks: levels 0
+        (stem), 1, 2, 3, 4."""
+        if self.config.tap_levels is not None:
+            return list(self.config.tap_levels)
+        return default_levels(self.config.encoder_depth, len(self.config.taps))
+
+    def used_levels(self) -> int:
+        """How many feature levels a view computes: the taps' and, with encoder fusion, the last."""
+        top = self.levels() + ([self.config.encoder_depth] if self.config.encoder_fusion else [])
+        return max(top) + 1
 
     def _feeds(self, name: str, tap: int) -> bool:
         taps = self.modalities[name].taps
         return taps is None or tap in taps
 
+    def _feeds_encoder(self, name: str) -> bool:
+        """Whether modality ``name`` feeds the early (encoder-output) fusion: unless it is restricted
+        to some decoder taps."""
+        return self.modalities[name].taps is None
+
     def _zeroconv(
         self, maps: dict[str, Tensor], present: dict[str, Tensor], any_prior: Tensor, grid: tuple[int, int]
-    ) -> dict[int, Tensor]:
+    ) -> DecoderGuidance:
+        """Residuals of every stream from the dense maps of the present samples.
+
+        Args:
+            maps: {modality: (B_m, C_in, H, W)} the maps of the samples that carry it.
+            present: {modality: (B,) bool}.
+            any_prior: (B,) bool, the B' samples that carry at least one prior.
+            grid: (h, w) token grid, N = h w.
+        """
         b = any_prior.shape[0]
         levels = self.levels()
-        n_levels = max(levels) + 1
+        n_levels = self.used_levels()
+        top = self.config.encoder_depth
         if self.config.shared_encoder:
             stems = {n: self.modalities[n].features(x, 1)[0] for n, x in maps.items()}
             summed = _scatter_sum(stems, present, b)[any_prior]
             feats = _run_blocks(self.shared_blocks, summed, n_levels, grid)
             per_tap: list[Tensor | None] = [feats[lvl] for lvl in levels]
+            early: Tensor | None = feats[top] if self.config.encoder_fusion else None
         else:
-            feats = {n: self.modalities[n].features(x, n_levels) for n, x in maps.items()}
-            per_tap = []
-            for k, tap in enumerate(self.config.taps):
-                chosen = {n: f[levels[k]] for n, f in feats.items() if self._feeds(n, tap)}
-                per_tap.append(_scatter_sum(chosen, present, b)[any_prior] if chosen else None)
-        out = {}
+            per_modality = {n: self.modalities[n].features(x, n_levels) for n, x in maps.items()}
+
+            def summed_at(level: int, names: list[str]) -> Tensor | None:
+                chosen = {n: per_modality[n][level] for n in names}
+                return _scatter_sum(chosen, present, b)[any_prior] if chosen else None
+
+            per_tap = [
+                summed_at(levels[k], [n for n in per_modality if self._feeds(n, tap)])
+                for k, tap in enumerate(self.config.taps)
+            ]
+            early = None
+            if self.config.encoder_fusion:
+                early = summed_at(top, [n for n in per_modality if self._feeds_encoder(n)])
+        out = DecoderGuidance()
+        pooled_streams = {
+            stream: getattr(self, f"{stream}_convs") for stream in (POSE_TOKEN, STATE) if stream in self.config.streams
+        }
         for k, tap in enumerate(self.config.taps):
-            if per_tap[k] is None:
+            g = per_tap[k]
+            if g is None:
                 continue
-            out[tap] = _expand_rows(self.zero_convs[k % len(self.zero_convs)](per_tap[k]), any_prior, b)
+            if len(self.zero_convs):
+                out.before[tap] = _expand_rows(self.zero_convs[k % len(self.zero_convs)](g), any_prior, b)
+            pooled = g.mean(dim=1, keepdim=True) if pooled_streams else None  # (B', 1, C)
+            for stream, convs in pooled_streams.items():
+                residual = _expand_rows(convs[k % len(convs)](pooled), any_prior, b)  # (B, 1, D)
+                getattr(out, stream)[tap] = residual
+        if early is not None:
+            out.encoder = _expand_rows(self.encoder_conv(early), any_prior, b)  # (B, N, E)
         return out
 
     def _pow3r(self, maps: dict[str, Tensor], present: dict[str, Tensor], b: int) -> dict[int, Tensor]:

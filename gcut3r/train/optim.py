@@ -21,6 +21,10 @@ class OptimConfig:
         betas: AdamW betas.
         weight_decay: Applied to weights; biases and 1-D parameters get none.
         warmup: Linear warm-up length in optimiser steps (>= 1) or as a fraction of all steps (< 1).
+        guidance_lr_scale: Learning-rate multiplier of the guidance parameters (``guidance.*``:
+            prior encoders, fusion layers), peak and minimum alike; 1 = one rate for everything
+            (the paper). Larger values let zero-initialised taps grow while the pretrained
+            backbone moves slowly (the demo's short fine-tune).
     """
 
     lr: float = 1e-5
@@ -28,16 +32,38 @@ class OptimConfig:
     betas: tuple[float, float] = (0.9, 0.95)
     weight_decay: float = 0.05
     warmup: float = 0.05
+    guidance_lr_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.guidance_lr_scale > 0:
+            raise ConfigError(f"optim.guidance_lr_scale must be > 0, got {self.guidance_lr_scale}")
 
 
-def param_groups(model: nn.Module, weight_decay: float) -> list[dict]:
-    """Trainable parameters split into decayed (>= 2-D, not a bias) and not decayed groups."""
-    decay, no_decay = [], []
+def param_groups(
+    model: nn.Module, weight_decay: float, lr: float | None = None, guidance_scale: float = 1.0
+) -> list[dict]:
+    """Trainable parameters split into decayed (>= 2-D, not a bias) and not decayed groups; with
+    ``guidance_scale`` != 1 the ``guidance.*`` parameters get two more groups at ``lr x guidance_scale``."""
+    groups: dict[tuple[bool, bool], list[nn.Parameter]] = {}
+    split = guidance_scale != 1.0
     for name, p in model.named_parameters():
         if not p.requires_grad:
             continue
-        (no_decay if p.ndim <= 1 or name.endswith(".bias") else decay).append(p)
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+        decayed = not (p.ndim <= 1 or name.endswith(".bias"))
+        guided = split and name.startswith("guidance.")
+        groups.setdefault((guided, decayed), [])
+        groups[guided, decayed].append(p)
+    out = [
+        {"params": groups.get((False, True), []), "weight_decay": weight_decay},
+        {"params": groups.get((False, False), []), "weight_decay": 0.0},
+    ]
+    if split:
+        scaled = {} if lr is None else {"lr": lr * guidance_scale}
+        out += [
+            {"params": groups.get((True, True), []), "weight_decay": weight_decay, **scaled},
+            {"params": groups.get((True, False), []), "weight_decay": 0.0, **scaled},
+        ]
+    return out
 
 
 def warmup_cosine(step: int, total: int, warmup: int, lr: float, min_lr: float) -> float:
@@ -51,7 +77,7 @@ def warmup_cosine(step: int, total: int, warmup: int, lr: float, min_lr: float) 
 def build_optimizer(
     model: nn.Module, cfg: OptimConfig, total_steps: int
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
-    groups = param_groups(model, cfg.weight_decay)
+    groups = param_groups(model, cfg.weight_decay, cfg.lr, cfg.guidance_lr_scale)
     if not any(g["params"] for g in groups):
         raise ConfigError("no trainable parameters: the freeze policy froze everything")
     opt = torch.optim.AdamW(groups, lr=cfg.lr, betas=cfg.betas)

@@ -11,6 +11,9 @@ fusion: zeroconv             # paper: zero-initialised 1x1 convolution on G = F^
 zero_conv: per_tap           # choice: one ZeroConv per fusion (paper: "a ZeroConv layer"; overlays/shared_zero_conv.yaml)
 shared_encoder: false        # paper: "not shared between modalities"
 stem_pre_conv: 0             # choice: the stem is one 16x16 patch conv (overlays/stem_pre_conv.yaml: full-resolution conv first)
+streams: [image]             # paper: eq. 5 adds the guidance to the image tokens F^I (ablations/streams_*.yaml: pose token, state)
+encoder_fusion: false        # paper: fusion in the decoder only (ablations/encoder_fusion*.yaml: into the encoder output)
+tap_levels: null             # choice: each tap reads the prior-ViT level of its position (ablations/tap_levels_last.yaml)
 modality_args:
   intrinsics:
     ray_mode: paper          # paper eq. 1/2: normalise(P [K^-1 (m, n, 1); 1]) with a pose, K^-1 (m, n, 1) without

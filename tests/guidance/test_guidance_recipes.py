@@ -113,3 +113,57 @@ def test_each_axis_has_an_overlay():
     assert {"fusion_conv", "fusion_pow3r", "taps_first", "taps_all12", "shared_encoder", "only_depth"} <= names
     assert {"pose_canonical_rays", "official_rgb_loss", "stem_pre_conv", "shared_zero_conv", "exact_priors"} <= names
     assert {"baseline_no_guidance", "size_224_linear"} <= names
+    assert set(PLACEMENT_OVERLAYS) <= names
+
+
+#: The fusion-placement overlays (gcut3r/guidance/placement.py) and the fields each one sets.
+PLACEMENT_OVERLAYS = {
+    "streams_pose_token": {"streams": ["image", "pose_token"]},
+    "streams_state": {"streams": ["image", "state"]},
+    "encoder_fusion": {"encoder_fusion": True},
+    "encoder_fusion_only": {"encoder_fusion": True, "taps": []},
+    "tap_levels_last": {"tap_levels": [4, 4, 4, 4, 4]},
+}
+
+
+def _guided_on_meta(capsys, preset: str, *files: Path) -> GCUT3R:
+    guidance = GuidanceConfig.from_dict(resolved(capsys, *files)["model"]["init_args"]["guidance"])
+    with torch.device("meta"):
+        return GCUT3R(gcut3r.get_preset(preset), guidance)
+
+
+@pytest.mark.parametrize("zero_conv", ["per_tap", "shared"])
+@pytest.mark.parametrize("stem", sorted(PLACEMENT_OVERLAYS))
+def test_placement_overlays_build_and_compose_with_the_zero_conv_axis(stem, zero_conv, capsys):
+    files = [PAPER, RECIPES / "ablations" / f"{stem}.yaml"]
+    if zero_conv == "shared":
+        files.append(RECIPES / "overlays" / "shared_zero_conv.yaml")
+    model = _guided_on_meta(capsys, "cut3r_512_dpt", *files)
+    cfg = model.guidance_config
+    assert {k: cfg.to_dict()[k] for k in PLACEMENT_OVERLAYS[stem]} == {
+        k: tuple(v) if isinstance(v, list) else v for k, v in PLACEMENT_OVERLAYS[stem].items()
+    }
+    assert cfg.zero_conv == zero_conv
+    per_stream = (len(cfg.taps) if zero_conv == "per_tap" else 1) if cfg.taps else 0
+    assert len(model.guidance.zero_convs) == per_stream
+    for stream in ("pose_token", "state"):
+        convs = getattr(model.guidance, f"{stream}_convs", [])
+        assert len(convs) == (per_stream if stream in cfg.streams else 0)
+    assert hasattr(model.guidance, "encoder_conv") == cfg.encoder_fusion
+
+
+DEMO_PLACEMENTS = {
+    "demo_streams_pose_token": {"streams": ("image", "pose_token")},
+    "demo_streams_state": {"streams": ("image", "state")},
+    "demo_encoder_fusion": {"encoder_fusion": True},
+    "demo_tap_levels_last": {"tap_levels": (3, 3, 3, 3)},
+}
+
+
+@pytest.mark.parametrize("stem", sorted(DEMO_PLACEMENTS))
+def test_demo_placement_overlays_build_on_the_demo(stem, capsys):
+    demo = RECIPES / "demo.yaml"
+    base = GuidanceConfig.from_dict(resolved(capsys, demo)["model"]["init_args"]["guidance"])
+    cfg = _guided_on_meta(capsys, "cut3r_tiny_dpt", demo, RECIPES / "ablations" / f"{stem}.yaml").guidance_config
+    changed = {k: v for k, v in cfg.to_dict().items() if base.to_dict()[k] != v}
+    assert changed == DEMO_PLACEMENTS[stem]

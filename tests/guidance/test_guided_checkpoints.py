@@ -77,3 +77,34 @@ def test_the_old_name_of_the_block_count_still_reads(tmp_path):
     assert old.guidance_config == cfg and len(old.guidance.modalities["depth"].blocks) == 2
     with pytest.warns(DeprecationWarning, match="encoder_depth"):  # a recipe key: the user can rename it
         assert GuidanceConfig(("depth",), depth=3).encoder_depth == 3
+
+
+def test_checkpoints_written_before_the_placement_fields_still_load(tmp_path, make_guided):
+    """Guidance configs stored before ``streams``, ``encoder_fusion`` and ``tap_levels`` existed
+    load as the paper placement, with the same tensors and outputs."""
+    guided = _trained(make_guided)
+    gcut3r.save_model(guided, tmp_path / "new.pth")
+    payload = torch.load(tmp_path / "new.pth", weights_only=True)
+    for key in ("streams", "encoder_fusion", "tap_levels"):
+        payload["guidance"].pop(key)
+    torch.save(payload, tmp_path / "old.pth")
+    old = gcut3r.load_model(tmp_path / "old.pth")
+    assert old.guidance_config == guided.guidance_config and old.load_report["missing"] == []
+    views = views_with_priors(2)
+    with torch.no_grad():
+        a, b = guided.forward_sequence(views), old.forward_sequence(views)
+    assert all(torch.equal(x[k], y[k]) for x, y in zip(a, b, strict=True) for k in x)
+
+
+def test_placement_round_trip(tmp_path, make_guided):
+    guided = make_guided(streams=("image", "pose_token", "state"), encoder_fusion=True, tap_levels=(4, 4, 2, 2))
+    with torch.no_grad():
+        for p in guided.guidance.parameters():
+            p.add_(0.01 * torch.randn_like(p))
+    gcut3r.save_model(guided, tmp_path / "g.pth")
+    loaded = gcut3r.load_model(tmp_path / "g.pth")
+    assert loaded.guidance_config == guided.guidance_config
+    views = views_with_priors(2)
+    with torch.no_grad():
+        a, b = guided.forward_sequence(views), loaded.forward_sequence(views)
+    assert all(torch.equal(x[k], y[k]) for x, y in zip(a, b, strict=True) for k in x)

@@ -118,7 +118,8 @@ def test_every_recipe_parses(tmp_path, capsys):
     root = Path(__file__).parents[2] / "recipes"
     paper = root / "gcut3r_512_all_priors.yaml"
     demo = root / "demo.yaml"
-    configs = [[demo], [paper]] + [[demo, p] for p in sorted((root / "ablations").glob("demo_*.yaml"))]
+    configs = [[demo], [paper], [demo, root / "demo_base.yaml"]]
+    configs += [[demo, p] for p in sorted((root / "ablations").glob("demo_*.yaml"))]
     assert len(configs) >= 5
     for files in configs:
         args = ["fit"] + [x for f in files for x in ("--config", str(f))] + ["--print_config"]

@@ -39,3 +39,28 @@ def test_optimizer_uses_the_paper_betas_and_refuses_an_all_frozen_model():
         p.requires_grad_(False)
     with pytest.raises(ValueError, match="no trainable parameters"):
         build_optimizer(model, OptimConfig(), 100)
+
+
+def test_guidance_lr_scale_gives_the_guidance_its_own_rate():
+    import gcut3r
+    from gcut3r.errors import ConfigError
+    from gcut3r.train.optim import OptimConfig, build_optimizer
+    from modalities import PAPER
+
+    guidance = gcut3r.GuidanceConfig(PAPER, num_heads=2, encoder_depth=1, taps=(0,))
+    model = gcut3r.GCUT3R(gcut3r.get_preset("cut3r_tiny_dpt"), guidance)
+    one, _ = build_optimizer(model, OptimConfig(lr=1e-4, warmup=1), 10)
+    assert len(one.param_groups) == 2 and {g["lr"] for g in one.param_groups} == {1e-4}
+    opt, sched = build_optimizer(model, OptimConfig(lr=1e-4, min_lr=1e-5, warmup=1, guidance_lr_scale=30.0), 10)
+    guided = {id(p) for n, p in model.named_parameters() if n.startswith("guidance.")}
+    for group in opt.param_groups:
+        ids = {id(p) for p in group["params"]}
+        assert ids <= guided or not ids & guided  # never mixed
+        assert group["lr"] == pytest.approx(3e-3 if ids and ids <= guided else 1e-4)
+    assert sum(len(g["params"]) for g in opt.param_groups) == sum(1 for _ in model.parameters())
+    for _ in range(10):
+        opt.step()
+        sched.step()
+    assert sorted({round(g["lr"], 9) for g in opt.param_groups}) == [1e-5, 3e-4]  # min_lr scaled too
+    with pytest.raises(ConfigError, match="guidance_lr_scale must be > 0"):
+        OptimConfig(guidance_lr_scale=0)

@@ -49,6 +49,8 @@ class ComboResult:
         sequences: How many sequences were averaged.
         l2_scale_free: Mean L2 over all views with the prediction's own scale normalisation.
         per_sequence_l2: Mean L2 of each sequence (over its views).
+        model: Which model the row is of ("": the trained one; e.g. "base CUT3R" for the
+            checkpoint it was initialised from).
     """
 
     key: str
@@ -58,10 +60,11 @@ class ComboResult:
     sequences: int
     l2_scale_free: float = float("nan")
     per_sequence_l2: list[float] = field(default_factory=list)
+    model: str = ""
 
     @property
     def label(self) -> str:
-        return short_label(self.key)
+        return f"{self.model}: {short_label(self.key)}" if self.model else short_label(self.key)
 
     @property
     def mean_l2(self) -> float:

@@ -35,6 +35,7 @@ from gcut3r.geometry.images import from_model_image
 from gcut3r.geometry.rigid import apply_rigid_np, relative_pose_np
 from gcut3r.guidance.registry import get_modality_class
 from gcut3r.inference.views import map_outputs
+from workflows.demo.base import base_record, extent_ratios, recipe_init_checkpoint, resolve_checkpoint
 from workflows.demo.evaluate import ComboResult, evaluate_combinations, gt_c2w_in_first
 from workflows.demo.report import write_report
 
@@ -136,11 +137,12 @@ def fit_arguments(options: DemoOptions, dirs: dict[str, Path]) -> list[str]:
         f"--data.init_args.val_datasets={json.dumps(tests)}",
         f"--data.init_args.test_datasets={json.dumps(tests)}",
         f"--data.init_args.resolutions=[[{options.width}, {options.height}]]",
-        f"--trainer.default_root_dir={out}",
-        f"--trainer.logger.init_args.save_dir={out}",
-        f"--trainer.callbacks.dirpath={out / 'checkpoints'}",  # the recipe's (last) ModelCheckpoint
+        f"--trainer.default_root_dir={out}",  # logs and checkpoints the recipe leaves without a folder
         f"--trainer.enable_progress_bar={str(options.progress).lower()}",
     ]
+    init = recipe_init_checkpoint(options.configs)
+    if init is not None and resolve_checkpoint(init) != Path(init):  # the shipped base, from any folder
+        args.append(f"--model.init_args.init_checkpoint={resolve_checkpoint(init)}")
     if options.max_steps is not None:
         args.append(f"--trainer.max_steps={options.max_steps}")
     if options.modalities:
@@ -151,18 +153,16 @@ def fit_arguments(options: DemoOptions, dirs: dict[str, Path]) -> list[str]:
     return args + list(options.fit_args)
 
 
-def export_scene(
-    out: Path, views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], name: str
+def scene_points(
+    views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], gt: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Point cloud (first camera's frame) of sample 0 as ``scene_<name>.ply``; ``name == "gt"``
-    writes the ground truth. Returns the (N, 3) points and (N, 3) uint8 colours."""
-    from gcut3r.inference.exports import write_point_cloud
-
+    """Point cloud of sample 0 in its first camera's frame (metres): the (N, 3) predicted points of
+    every view's valid pixels (``gt``: the ground-truth ones) and their (N, 3) uint8 colours."""
     first = views[0]["camera_pose"][0].double().numpy()
     pts, cols = [], []
     for v, p in zip(views, preds, strict=True):
         valid = v["valid_mask"][0].bool().numpy()
-        if name == "gt":
+        if gt:
             x = apply_rigid_np(relative_pose_np(np.eye(4), first), v["pts3d"][0].double().numpy())
         else:
             h, w = valid.shape
@@ -170,7 +170,17 @@ def export_scene(
             x = map_outputs(p, identity, estimate_K=False).points
         pts.append(x[valid].astype(np.float32))
         cols.append(from_model_image(v["img"][0])[valid])
-    points, colors = np.concatenate(pts), np.concatenate(cols)
+    return np.concatenate(pts), np.concatenate(cols)
+
+
+def export_scene(
+    out: Path, views: list[dict[str, Any]], preds: list[dict[str, torch.Tensor]], name: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`scene_points` of sample 0 written as ``scene_<name>.ply``; ``name == "gt"`` writes the
+    ground truth. Returns the (N, 3) points and (N, 3) uint8 colours."""
+    from gcut3r.inference.exports import write_point_cloud
+
+    points, colors = scene_points(views, preds, gt=name == "gt")
     write_point_cloud(out / f"scene_{name}.ply", points, colors)
     return points, colors
 
@@ -190,6 +200,32 @@ def scene_preview(out: Path, clouds: dict[str, tuple[np.ndarray, np.ndarray]], c
     path = out / "scene_preview.png"
     cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(panels, axis=1), cv2.COLOR_RGB2BGR))
     return path
+
+
+def _base_row(module: Any, loader: Iterable) -> tuple[ComboResult, dict[str, Any]] | None:
+    """The table row of the plain CUT3R the run started from (its ``init_checkpoint``), with no
+    priors on the same held-out sequences, and its record (``base_record``); None when the run
+    started from scratch or from a guided checkpoint."""
+    from gcut3r.checkpoint import load_model
+    from gcut3r.guidance.model import GCUT3R
+
+    init = module.hparams.get("init_checkpoint")
+    if not init:
+        return None
+    base = load_model(init).eval()
+    if isinstance(base, GCUT3R):
+        return None
+    record = base_record(base, loader)
+    row = ComboResult(
+        key="none",
+        l2=record["L2_per_view"],
+        ate=record["ATE_m"],
+        rot_err_deg=float("nan"),
+        sequences=record["sequences"],
+        l2_scale_free=record["L2_scale_free"],
+        model="base CUT3R",
+    )
+    return row, record
 
 
 def run_demo(options: DemoOptions) -> list[ComboResult]:
@@ -249,6 +285,7 @@ def run_demo(options: DemoOptions) -> list[ComboResult]:
 
     t_eval = time.perf_counter()
     results = evaluate_combinations(model, loader, combos, progress=progress, on_prediction=keep_scene)
+    base = _base_row(module, loader)
     eval_s = time.perf_counter() - t_eval
     preview = scene_preview(options.out, clouds, scene_c2w[0])
 
@@ -264,15 +301,25 @@ def run_demo(options: DemoOptions) -> list[ComboResult]:
         "fit_seconds": round(fit_s, 1),
         "eval_seconds": round(eval_s, 1),
         "total_seconds": round(time.perf_counter() - t_start, 1),
+        "init_checkpoint": module.hparams.get("init_checkpoint"),
+        # the shown scene's predicted / GT extent per axis (x, y, z; 2nd-98th percentile ranges)
+        "scene_extent_ratio": {k: extent_ratios(clouds[k][0], clouds["gt"][0]) for k in ("none", "all_priors")},
     }
-    table = write_report(options.out, results, meta, title, names)
+    if base is not None:
+        meta["base"] = base[1]
+    table = write_report(options.out, ([base[0]] if base is not None else []) + results, meta, title, names)
     print()
     print(table)
     print()
-    base = next(r for r in results if r.key == "none")
+    none = next(r for r in results if r.key == "none")
     best = next(r for r in results if r.key == combos[-1])
-    drop = 100 * (1 - best.mean_l2 / base.mean_l2)
-    _log(f"all priors vs none: mean L2 {base.mean_l2:.3f} -> {best.mean_l2:.3f} ({drop:.0f} % lower)")
+    drop = 100 * (1 - best.mean_l2 / none.mean_l2)
+    _log(f"all priors vs none: mean L2 {none.mean_l2:.3f} -> {best.mean_l2:.3f} ({drop:.0f} % lower)")
+    if base is not None:
+        drift = 100 * (none.mean_l2 / base[0].mean_l2 - 1)
+        _log(
+            f"no priors vs the base CUT3R it started from: mean L2 {base[0].mean_l2:.3f} -> {none.mean_l2:.3f} ({drift:+.1f} %)"
+        )
     _log(f"wrote {options.out}/table.md, results.json, ablation.png, {preview.name}, scene_*.ply")
     _log(f"total {meta['total_seconds']:.0f} s (fit {fit_s:.0f} s, evaluation {eval_s:.0f} s)")
     return results

@@ -20,8 +20,9 @@ from workflows.demo.evaluate import ComboResult
 
 
 def _baseline(results: Sequence[ComboResult]) -> ComboResult:
+    """The trained model's no-prior row (the reference of "mean L2 vs none")."""
     for r in results:
-        if r.key == "none":
+        if r.key == "none" and not r.model:
             return r
     return results[0]
 
@@ -34,15 +35,25 @@ def format_table(results: Sequence[ComboResult], title: str = "", names: Sequenc
     if names is None:
         names = list(dict.fromkeys(p for r in results for p in r.key.split("+") if p != "none"))
     flags = [(n, heading_of(n)) for n in names]
+    models = any(r.model for r in results)  # a row of another model (the base): a model column
     head = (
-        [h for _, h in flags] + [f"L2/{i + 1}" for i in range(views)] + ["ATE (m)", "mean L2 vs none", "scale-free L2"]
+        (["model"] if models else [])
+        + [h for _, h in flags]
+        + [f"L2/{i + 1}" for i in range(views)]
+        + ["ATE (m)", "mean L2 vs none", "scale-free L2"]
     )
     lines = [f"**{title}**", ""] if title else []
     lines.append("| " + " | ".join(head) + " |")
-    lines.append("|" + "|".join(":-:" if i < len(flags) else "--:" for i in range(len(head))) + "|")
+    first = 1 if models else 0
+    lines.append(
+        "|"
+        + "|".join(":--" if i < first else ":-:" if i < first + len(flags) else "--:" for i in range(len(head)))
+        + "|"
+    )
     for r in results:
         present = set(r.key.split("+"))
-        cells = ["+" if n in present else "-" for n, _ in flags]
+        cells = [r.model or "G-CUT3R"] if models else []
+        cells += ["+" if n in present else "-" for n, _ in flags]
         cells += [f"{x:.3f}" for x in r.l2] + [f"{r.ate:.3f}"]
         change = 100.0 * (r.mean_l2 - base.mean_l2) / max(base.mean_l2, 1e-12)
         cells.append("—" if r is base else f"{change:+.1f} %".replace("-0.0 %", "+0.0 %"))
@@ -68,6 +79,7 @@ def results_json(results: Sequence[ComboResult], meta: dict[str, Any]) -> dict[s
             "ATE_m": r.ate,
             "rot_err_deg": r.rot_err_deg,
             "sequences": r.sequences,
+            "model": r.model or "trained",
         }
         for r in results
     ]
