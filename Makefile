@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml requirements/constraints.txt tests/plugins/gcut3r_gravi
 	$(BIN)/python -m pip install -q --no-deps -e tests/plugins/gcut3r_gravity -e tests/plugins/gcut3r_lidar
 	touch $(STAMP)
 
-.PHONY: setup demo test lint format bench
+.PHONY: setup demo test test-slow lint format bench
 setup: $(STAMP)
 
 demo: $(STAMP)
@@ -23,7 +23,11 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not slow"
+
+# multi-process tests (2-process DDP, a killed and resumed run, toy ablations): .ci/run runs them after `make test`
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .

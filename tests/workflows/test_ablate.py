@@ -567,7 +567,14 @@ def test_the_eval_measure_on_fake_benchmarks(toy, tmp_path):
     data = tmp_path / "benchmarks"
     make_bonn(data)
     out = tmp_path / "eval"
-    measure = (f"--data={data}", "--datasets=bonn", "--max-frames=2", "--size=224", "--device=cpu")
+    measure = (
+        f"--data={data}",
+        "--datasets=bonn",
+        "--max-frames=2",
+        "--size=224",
+        "--device=cpu",
+        "--alignments=metric",
+    )
     args = _toy_args(toy, out, "--measure", "eval:video_depth", "--seeds", "0", "--jobs", "2", measure=measure)
     assert main(args) == 0
     rows = list(csv.DictReader((out / "ablation.csv").open()))
