@@ -54,7 +54,8 @@ def _demo(args: argparse.Namespace) -> int:
 def add_app_verbs(sub: argparse._SubParsersAction) -> None:
     """``demo``, ``ablate`` and ``shards``."""
     demo = sub.add_parser(
-        "demo", help="synthetic shards -> fit the tiny G-CUT3R -> table of the prior combinations (CPU, ~7 min)"
+        "demo",
+        help="synthetic shards -> fine-tune G-CUT3R from the shipped tiny CUT3R -> table of the prior combinations (CPU, ~3 min)",
     )
     demo.add_argument("--out", default="runs/demo", help="output directory (default: %(default)s)")
     demo.add_argument(

@@ -2,11 +2,13 @@
 
 1. **Shards.** Render procedural scenes (``datamodules/synthetic``) into WebDataset shards: a training
    split and a held-out test split (different seeds, so different scenes).
-2. **Fit.** ``gcut3r fit --config recipes/demo.yaml``: the tiny G-CUT3R (all three priors, zero-conv
-   fusion) trained from scratch on random prior subsets, through the same LightningCLI, module
-   and shard loader as the paper recipe.
+2. **Fine-tune.** ``gcut3r fit --config recipes/demo.yaml``: the tiny G-CUT3R (all three priors,
+   zero-conv fusion) initialised from the shipped pretrained tiny CUT3R
+   (:mod:`workflows.demo.base`), encoder frozen, trained on random prior subsets, through the same
+   LightningCLI, module and shard loader as the paper recipe.
 3. **Evaluate.** Every held-out sequence once per prior combination with exact ground-truth priors
-   (:mod:`workflows.demo.evaluate`): point-map L2 per view index and ATE.
+   (:mod:`workflows.demo.evaluate`): point-map L2 per view index and ATE; the base model the run
+   started from on the same sequences (the table's first row).
 4. **Report.** The Table-4-shaped table (printed, ``table.md``, ``results.json``), ``ablation.png``
    and one scene's point clouds without / with all priors and from the ground truth (PLY + a
    rendered ``scene_preview.png``).
