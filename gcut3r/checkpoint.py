@@ -407,13 +407,29 @@ def _reinit_missing(model: CUT3R, report: dict[str, list[str]]) -> None:
             own[k].copy_(fresh[k])
 
 
-def save_model(model: CUT3R, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> None:
+def save_model(
+    model: CUT3R,
+    path: str | os.PathLike,
+    extra: Mapping[str, Any] | None = None,
+    dtype: torch.dtype | None = None,
+) -> None:
     """Write a gcut3r checkpoint: config (and guidance config for G-CUT3R), state dict and
-    optional plain-data metadata."""
+    optional plain-data metadata.
+
+    Args:
+        model: CUT3R or G-CUT3R.
+        path: Output ``.pth`` (written to a temporary name, then moved into place).
+        extra: Plain-data metadata stored under ``"extra"``.
+        dtype: Store floating-point tensors in this dtype (e.g. ``torch.float16``: half the file);
+            :func:`load_model` casts them back to the model's float32 parameters. None: as they are.
+    """
+    state = model.state_dict()
+    if dtype is not None:
+        state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
     payload: dict[str, Any] = {
         "gcut3r_format": FORMAT_VERSION,
         "config": model.config.to_dict(),
-        "model": model.state_dict(),
+        "model": state,
     }
     if isinstance(model, GCUT3R):
         payload["guidance"] = model.guidance_config.to_dict()

@@ -146,7 +146,10 @@ def _export(args: argparse.Namespace) -> int:
 
     check_output_file(args.out, [args.ckpt], args.overwrite, option="out")  # before anything is read
     model = load_model(args.ckpt)
-    save_model(model, args.out, extra={"exported_from": str(args.ckpt)})
+    import torch
+
+    dtype = getattr(torch, args.dtype)
+    save_model(model, args.out, extra={"exported_from": str(args.ckpt)}, dtype=dtype)
     n = sum(p.numel() for p in model.parameters())
     print(f"wrote {args.out}: {type(model).__name__}, {n:,} parameters (load with gcut3r.load_model)")
     return 0
@@ -191,6 +194,13 @@ def build_parser(
     export.add_argument("ckpt", help="Lightning checkpoint written by `gcut3r fit` (or any loadable checkpoint)")
     export.add_argument("out", help="output .pth (a new file; never the input)")
     export.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    export.add_argument(
+        "--dtype",
+        choices=["float32", "float16", "bfloat16"],
+        default="float32",
+        help="storage dtype of the floating-point weights (float16: half the file; loading casts back to "
+        "float32; default: %(default)s)",
+    )
     export.set_defaults(func=_export)
 
     from gcut3r.inference.cli import add_parser as add_reconstruct

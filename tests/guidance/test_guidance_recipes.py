@@ -157,6 +157,8 @@ DEMO_PLACEMENTS = {
     "demo_streams_state": {"streams": ("image", "state")},
     "demo_encoder_fusion": {"encoder_fusion": True},
     "demo_tap_levels_last": {"tap_levels": (3, 3, 3, 3)},
+    "demo_taps_first": {"taps": (0,)},
+    "demo_taps_first_two": {"taps": (0, 1)},
 }
 
 

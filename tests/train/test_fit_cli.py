@@ -88,6 +88,15 @@ def test_export_writes_an_inference_checkpoint(tmp_path, capsys):
     module = GCUT3RModule.load_from_checkpoint(last, map_location="cpu")
     assert module.model.guidance_config == cli.model.model.guidance_config
     assert all(torch.equal(v, ours[k]) for k, v in module.model.state_dict().items())
+    # --dtype float16: half-precision storage, loaded back into float32 as the rounded weights
+    assert main(["export", str(last), str(tmp_path / "half.pth"), "--dtype", "float16"]) == 0
+    stored = torch.load(tmp_path / "half.pth", weights_only=True)["model"]
+    assert {v.dtype for v in stored.values() if v.is_floating_point()} == {torch.float16}
+    half = gcut3r.load_model(tmp_path / "half.pth")
+    for k, v in half.state_dict().items():
+        assert v.dtype == ours[k].dtype and torch.equal(
+            v, ours[k].half().to(ours[k].dtype) if v.is_floating_point() else ours[k]
+        )
 
 
 def test_non_finite_loss_skips_the_step(tmp_path, monkeypatch):

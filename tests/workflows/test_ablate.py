@@ -240,7 +240,7 @@ def test_the_demo_specs_are_valid(tmp_path, capsys, name):
     axis, values = {
         "demo_fusion": ("fusion", ("zeroconv", "conv")),
         "demo_table3": ("fusion", ("zeroconv", "conv", "pow3r", "baseline")),
-        "demo_placement": ("placement", ("all_taps", "first_tap", "pose_token", "state", "encoder")),
+        "demo_placement": ("placement", ("all_taps", "first_tap", "first_two", "pose_token", "state", "encoder")),
     }[name]
     cells = [ln.split(":")[0] for ln in printed.splitlines() if ln.startswith(f"# {axis}=")]
     assert cells == [f"# {axis}={v},seed={s}" for v in values for s in (0, 1, 2)]
@@ -519,6 +519,32 @@ def test_toy_ablation_resumes_and_refuses_another_spec(toy, toy_run, monkeypatch
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "holds the ablation 'toy' with other settings (axes.fusion.conv differs" in err, err
     assert (killed_fit / "results.json").is_file()
+
+
+def test_reuse_copies_the_same_runs_of_another_ablation(toy, toy_run, tmp_path, monkeypatch, capsys):
+    """`--reuse`: a cell with the same recipes, arguments, seed and measure as a finished cell of
+    another ablation (here placement=all = the toy's fusion=zeroconv) is copied, not trained."""
+    source = toy_run["out"]
+    out = tmp_path / "placement"
+    args = [a if not a.startswith("fusion=") else "placement=all:base" for a in _toy_args(toy, out)]
+    args[args.index("toy")] = "placement"
+    assert main([*args, "--reuse", str(source), "--dry-run"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count(f"to reuse from {source / 'cells' / 'fusion=zeroconv'}") == 2 and not out.exists()
+    launched: list[list[str]] = []
+    monkeypatch.setattr(subprocess, "run", lambda cmd, *a, **k: launched.append(cmd))
+    assert main([*args, "--reuse", str(source)]) == 0
+    assert launched == []  # nothing trained or measured
+    for seed in (0, 1):
+        mine = json.loads((out / "cells" / "placement=all" / f"seed{seed}" / "results.json").read_text())
+        theirs = json.loads(toy_run["results"][source / "cells" / "fusion=zeroconv" / f"seed{seed}" / "results.json"])
+        assert mine["metrics"] == theirs["metrics"] and mine["fingerprint"] == theirs["fingerprint"]
+        assert mine["cell"] == "placement=all" and mine["values"] == {"placement": "all"}
+        assert mine["reused_from"] == str(source / "cells" / "fusion=zeroconv" / f"seed{seed}")
+    assert "| none | placement=all (reference) |" in (out / "ablation.md").read_text()
+    # a folder that is not an ablation's is one line naming the option
+    assert main([*args, "--reuse", str(tmp_path / "nothing")]) == 2
+    assert "--reuse" in capsys.readouterr().err
 
 
 def test_foreign_folders_are_not_used_and_dry_run_writes_nothing(toy, tmp_path, capsys):

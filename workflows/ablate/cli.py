@@ -61,6 +61,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true", help="print the cells' command lines; run nothing")
     p.add_argument("--overwrite", action="store_true", help="reuse an output folder made by another ablation")
     p.add_argument(
+        "--reuse",
+        action="append",
+        default=[],
+        metavar="OUT_DIR",
+        help="another ablation's output folder: its finished cells with the same recipes, arguments, seed and "
+        "measure are copied in instead of trained again (repeatable)",
+    )
+    p.add_argument(
         "--launcher", default="local", choices=["local", "submitit"], help="where cells run (default: %(default)s)"
     )
     p.add_argument("--slurm-partition", default=None, help="submitit: SLURM partition")
@@ -116,6 +124,7 @@ def build_options(args: argparse.Namespace):
         overwrite=args.overwrite,
         launcher=args.launcher,
         slurm=slurm,
+        reuse=[Path(r) for r in args.reuse],
     )
 
 

@@ -38,6 +38,7 @@ from workflows.ablate.plan import (
     plan_cells,
     seed_arguments,
 )
+from workflows.ablate.reuse import finished_cells, reusable, reuse
 from workflows.ablate.spec import AblationSpec, Direction
 
 
@@ -54,6 +55,8 @@ class AblateOptions:
         overwrite: Reuse an output folder made by another ablation (its stale cells are rerun).
         launcher: ``local`` or ``submitit``.
         slurm: SLURM settings of the submitit launcher.
+        reuse: Output folders of other ablations whose finished cells with the same fingerprint
+            are copied in instead of trained again (:mod:`workflows.ablate.reuse`).
     """
 
     spec: AblationSpec
@@ -63,6 +66,7 @@ class AblateOptions:
     overwrite: bool = False
     launcher: Literal["local", "submitit"] = "local"
     slurm: SlurmOptions = field(default_factory=SlurmOptions)
+    reuse: list[Path] = field(default_factory=list)
 
 
 def log(msg: str) -> None:
@@ -131,10 +135,14 @@ def _state(task: CellTask) -> str:
     return "to run"
 
 
-def dry_run(tasks: list[CellTask]) -> None:
-    """Print every cell's command lines."""
+def dry_run(tasks: list[CellTask], found: dict[str, Path] | None = None) -> None:
+    """Print every cell's command lines (``found``: the reusable cells of ``--reuse``)."""
+    from workflows.ablate.reuse import reusable
+
     for task in tasks:
-        print(f"# {task.cell.label}: {_state(task)}  ({task.cell.root})")
+        source = reusable(task, found or {})
+        state = f"to reuse from {source}" if source is not None else _state(task)
+        print(f"# {task.cell.label}: {state}  ({task.cell.root})")
         resume = task.cell.checkpoint.is_file() and not (task.cell.root / "metrics" / "fit.json").is_file()
         print(shlex.join(task.fit_command(resume)))
         for cmd in task.measure.commands(task.context):
@@ -265,11 +273,17 @@ def run_ablation(options: AblateOptions) -> int:
     cells = plan_cells(spec, options.out)
     recorded = identity(spec)  # recipe digests as the cells are planned (a file edited mid-run shows next time)
     tasks = plan_tasks(spec, cells, measure)  # every recipe parsed before anything is written
+    found = finished_cells(options.reuse) if options.reuse else {}
     if not options.dry_run:
         claim(options.out, spec, recorded, options.overwrite)
     if options.dry_run:
-        dry_run(tasks)
+        dry_run(tasks, found)
         return 0
+    for task in tasks:
+        source = reusable(task, found)
+        if source is not None:
+            reuse(task, source)
+            log(f"{task.cell.label}: reused from {source} (same recipes, arguments, seed and measure)")
     verify_overlays(tasks)
     pending = [t for t in tasks if not finished(t)]
     log(f"{len(tasks)} cells in {options.out}: {len(tasks) - len(pending)} finished, {len(pending)} to run")

@@ -1,0 +1,78 @@
+"""Cells shared between ablations: ``gcut3r ablate --reuse OTHER_OUT``.
+
+Two ablations often contain the same run: the reference of a placement ablation (the base recipe
+alone, seeds 0-2) is the ZeroConv cell of a fusion ablation on the same base. A cell's measure
+fingerprint (:func:`workflows.ablate.plan.measure_fingerprint`) digests everything that decides
+its results — the recipe files and their contents, the fit and seed arguments, the seed and the
+measure — and nothing about the ablation it belongs to, so a finished cell of another ablation
+with the same fingerprint *is* this cell's run. Reusing copies that cell folder into this one
+(checkpoints, logs, metrics) and rewrites its ``results.json`` and ``cell.json`` for this cell,
+with ``reused_from`` naming the source; the logs inside keep the source's paths.
+
+Only cells with nothing of their own (no results, no checkpoint) are filled this way: a cell
+that trained here is resumed or kept, never replaced.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+from gcut3r.errors import ConfigError
+from workflows.ablate.cells import CellTask
+
+
+def finished_cells(sources: Sequence[Path]) -> dict[str, Path]:
+    """``{measure fingerprint: cell folder}`` of the finished cells under each ablation folder in
+    ``sources`` (``<source>/cells/*/seed*/results.json``); the first source wins a tie."""
+    found: dict[str, Path] = {}
+    for source in sources:
+        cells = Path(source) / "cells"
+        if not cells.is_dir():
+            raise ConfigError(f"--reuse {source}: no ablation there (no {cells}); give an ablation's output folder")
+        for results in sorted(cells.glob("*/seed*/results.json")):
+            try:
+                fingerprint = json.loads(results.read_text()).get("fingerprint")
+            except json.JSONDecodeError:
+                continue
+            if fingerprint and fingerprint not in found:
+                found[fingerprint] = results.parent
+    return found
+
+
+def reusable(task: CellTask, found: dict[str, Path]) -> Path | None:
+    """The source cell folder for ``task``, or None (no match, or the cell has work of its own)."""
+    root = task.cell.root
+    own = (root / "results.json").is_file() or task.cell.checkpoint.is_file()
+    source = found.get(task.measure_fingerprint)
+    if own or source is None or source.resolve() == root.resolve():
+        return None
+    return source
+
+
+def reuse(task: CellTask, source: Path) -> None:
+    """Copy the finished cell ``source`` into ``task``'s folder as this cell's run."""
+    from gcut3r.train.results import write_json_atomic
+
+    root = task.cell.root
+    if root.exists():
+        shutil.rmtree(root)  # holds at most the ablation's own overlay (no results, no checkpoint)
+    shutil.copytree(source, root)
+    results = json.loads((root / "results.json").read_text())
+    write_json_atomic(
+        root / "cell.json",
+        {
+            "cell": task.cell.id,
+            "seed": task.cell.seed,
+            "values": dict(task.cell.values),
+            "fit_fingerprint": task.fit_fingerprint,
+            "reused_from": str(source),
+        },
+    )
+    (root / "ablate.yaml").write_text(task.overlay)
+    write_json_atomic(
+        root / "results.json",
+        {**results, "cell": task.cell.id, "values": dict(task.cell.values), "reused_from": str(source)},
+    )
