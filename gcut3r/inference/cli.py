@@ -18,6 +18,7 @@ CHECKPOINT_HELP = (
 RESERVED_OPTIONS = frozenset(
     {"ckpt", "out", "prior", "size", "conf-threshold", "max-frames", "stride", "points-from", "depth-png-scale"}
     | {"max-points", "device", "amp", "no-progress", "help", "h"}
+    | {"conf-percentile", "edge-depth-jump", "edge-normal-deg", "voxel-size", "masks"}
 )
 
 
@@ -84,7 +85,32 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--stride", type=int, default=1, help="use every n-th frame")
     r.add_argument("--points-from", default="cross", choices=["cross", "depth"], help="point source (see docs)")
     r.add_argument("--depth-png-scale", type=float, default=1e-3, help="metres per unit of the output depth PNGs")
-    r.add_argument("--max-points", type=int, default=2_000_000, help="cap of the exported point cloud")
+    r.add_argument("--max-points", type=int, default=2_000_000, help="cap of the exported point cloud (applied last)")
+    c = p.add_argument_group("point-cloud filters (gcut3r/inference/filters.py)")
+    c.add_argument(
+        "--conf-percentile", type=float, default=None, metavar="P", help="drop the P %% least confident points"
+    )
+    c.add_argument(
+        "--edge-depth-jump",
+        type=float,
+        default=None,
+        metavar="R",
+        help="drop depth-edge pixels: relative depth jump to a neighbour above R (e.g. 0.05)",
+    )
+    c.add_argument(
+        "--edge-normal-deg",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="drop grazing pixels: surface normal more than DEG from the viewing ray (e.g. 80)",
+    )
+    c.add_argument("--voxel-size", type=float, default=None, metavar="M", help="at most one point per M-metre voxel")
+    c.add_argument(
+        "--masks",
+        default=None,
+        metavar="DIR",
+        help="mask PNGs named like the frames (<name>.png, white = keep); RGBA inputs' alpha is a mask too",
+    )
     r.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     r.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"], help="autocast dtype")
     r.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -130,6 +156,11 @@ def run(args: argparse.Namespace) -> int:
         conf_threshold=args.conf_threshold,
         points_from=args.points_from,
         max_points=args.max_points,
+        conf_percentile=args.conf_percentile,
+        edge_depth_jump=args.edge_depth_jump,
+        edge_normal_deg=args.edge_normal_deg,
+        voxel_size=args.voxel_size,
+        masks=args.masks,
         depth_png_scale=args.depth_png_scale,
         device=args.device,
         amp=args.amp,

@@ -9,6 +9,7 @@ OpenCV axes; K (3, 3) pixels.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,9 +38,29 @@ class CameraRecord:
     K_source: str  # "prior" or "estimated"
 
 
+def _write_empty_cloud(path: Path) -> None:
+    """A valid file with no points (trimesh refuses to export empty clouds): a PLY whose header
+    declares 0 vertices, or a glTF binary holding one empty scene."""
+    if path.suffix == ".glb":
+        doc = json.dumps({"asset": {"version": "2.0"}, "scenes": [{"nodes": []}], "scene": 0}).encode()
+        doc += b" " * (-len(doc) % 4)
+        path.write_bytes(
+            struct.pack("<4sII", b"glTF", 2, 12 + 8 + len(doc)) + struct.pack("<I4s", len(doc), b"JSON") + doc
+        )
+        return
+    props = "".join(f"property {t} {n}\n" for t, n in [("float", "x"), ("float", "y"), ("float", "z")])
+    props += "".join(f"property uchar {c}\n" for c in ("red", "green", "blue", "alpha"))
+    path.write_text(f"ply\nformat binary_little_endian 1.0\nelement vertex 0\n{props}end_header\n")
+
+
 def write_point_cloud(path: Path, points: np.ndarray, colors: np.ndarray) -> None:
-    """(N, 3) float points and (N, 3) uint8 colours -> ``.ply`` (binary) or ``.glb`` (by suffix)."""
+    """(N, 3) float points and (N, 3) uint8 colours -> ``.ply`` (binary) or ``.glb`` (by suffix);
+    a valid empty file when N = 0."""
     import trimesh
+
+    if len(points) == 0:
+        _write_empty_cloud(path)
+        return
 
     rgba = np.concatenate([colors, np.full((len(colors), 1), 255, np.uint8)], axis=1)
     cloud = trimesh.PointCloud(vertices=np.asarray(points, np.float64), colors=rgba)

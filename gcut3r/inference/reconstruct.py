@@ -37,14 +37,16 @@ from gcut3r.inference.exports import (
     write_depth_png,
     write_point_cloud,
 )
+from gcut3r.inference.filters import CloudFilter, cloud_selection, pixel_mask
 from gcut3r.inference.preview import save_preview
 from gcut3r.inference.prior_files import check_track, priors_for_frame
 from gcut3r.inference.views import build_view, map_outputs
 from gcut3r.io.frames import FrameSource
+from gcut3r.io.images import read_alpha, read_mask
 from gcut3r.io.outputs import check_output_dir
 from gcut3r.io.tum import write_tum
 
-_POINT_RECORD = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)])
+_POINT_RECORD = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3), ("conf", "<f4")])
 
 
 @dataclass
@@ -56,7 +58,16 @@ class ReconstructOptions:
         conf_threshold: Keep points whose confidence (>= 1) exceeds this in the point cloud.
         points_from: ``"cross"`` = the model's points in the first view's frame (official demo);
             ``"depth"`` = self-view points moved by the predicted pose.
-        max_points: Cap of the exported point cloud (uniform subsampling).
+        max_points: Cap of the exported point cloud (uniform subsampling, after the filters below).
+        conf_percentile: Drop this percentage of the cloud's least confident points (None: off).
+        edge_depth_jump: Drop depth-edge pixels: relative depth jump to a 4-neighbour above this
+            (e.g. 0.05; None: off).
+        edge_normal_deg: Drop grazing pixels: surface normal more than this many degrees from the
+            viewing ray (e.g. 80; None: off).
+        voxel_size: At most one point per cube of this side in metres (None: off).
+        masks: Folder of mask PNGs named like the frames (``<name>.png``, white = keep, the
+            input's size); the alpha channel of RGBA PNG inputs is a mask too (transparent = drop).
+            :mod:`gcut3r.inference.filters` has the details.
         colmap_points: Cap of the COLMAP model's points3D.txt (a text file; 200k points ~ 10 MB).
         depth_png_scale: Metres per unit of the 16-bit depth PNGs (0.001 = millimetres).
         device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:1"``...
@@ -70,6 +81,11 @@ class ReconstructOptions:
     conf_threshold: float = 1.5
     points_from: Literal["cross", "depth"] = "cross"
     max_points: int = 2_000_000
+    conf_percentile: float | None = None
+    edge_depth_jump: float | None = None
+    edge_normal_deg: float | None = None
+    voxel_size: float | None = None
+    masks: str | Path | None = None
     colmap_points: int = 200_000
     depth_png_scale: float = 1e-3
     device: str = "auto"
@@ -96,6 +112,9 @@ class ReconstructionSummary:
     #: Per prior: frames whose prior was given but carried no information (e.g. depth with no
     #: valid pixel) and was therefore not used (not counted in ``priors``).
     priors_empty: dict[str, int] = field(default_factory=dict)
+    #: Points each filter removed (``masked``, ``depth_edge``, ``grazing``, ``conf_percentile``,
+    #: ``voxel``, ``max_points``); below the confidence threshold is not counted.
+    points_removed: dict[str, int] = field(default_factory=dict)
 
 
 def model_size(model: CUT3R) -> int:
@@ -139,6 +158,17 @@ class Reconstructor:
         self.options = options or ReconstructOptions()
         if self.options.size not in (None, 224, 512):
             raise InputError(f"--size must be 512 or 224, got {self.options.size}")
+        o = self.options
+        self.filter = CloudFilter(  # ConfigError (one line) for a bad setting
+            conf_threshold=o.conf_threshold,
+            conf_percentile=o.conf_percentile,
+            edge_depth_jump=o.edge_depth_jump,
+            edge_normal_deg=o.edge_normal_deg,
+            voxel_size=o.voxel_size,
+            max_points=o.max_points,
+        )
+        if o.masks is not None and not Path(o.masks).is_dir():
+            raise InputError(f"--masks {o.masks} is not a folder (give the folder of <frame name>.png masks)")
         device = self.options.device
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -178,6 +208,7 @@ class Reconstructor:
         world: np.ndarray | None = None
         world_from: str | None = None
         overflow = 0
+        dropped: dict[str, int] = {}
         state = None
         t0 = time.perf_counter()
         n_points = 0
@@ -233,10 +264,20 @@ class Reconstructor:
                 overflow += write_depth_png(self.out / "depth" / f"{info.name}.png", frame.depth, opts.depth_png_scale)
                 np.save(self.out / "depth" / f"{info.name}.npy", frame.depth)
                 np.save(self.out / "confidence" / f"{info.name}.npy", frame.conf_self)
-                keep = (frame.conf > opts.conf_threshold) & np.isfinite(frame.points).all(-1)
+                keep, removed = pixel_mask(
+                    frame.points,
+                    frame.conf,
+                    self.filter,
+                    points_self=frame.points_self,
+                    depth=frame.depth,
+                    user_mask=self._user_mask(info, transform),
+                )
+                for k, v in removed.items():
+                    dropped[k] = dropped.get(k, 0) + v
                 records = np.empty(int(keep.sum()), _POINT_RECORD)
                 records["xyz"] = frame.points.astype(np.float32)[keep]
                 records["rgb"] = img[keep]
+                records["conf"] = frame.conf[keep]
                 pf.write(records.tobytes())
                 n_points += len(records)
                 if on_frame is not None:
@@ -265,9 +306,34 @@ class Reconstructor:
             depth_png_overflow_pixels=overflow,
             video_frames_missing=source.frames_missing,
             priors_empty={k: v for k, v in empty.items() if v},
+            points_removed=dropped,
         )
         self._finish(points_path, cameras, summary, size)
         return summary
+
+    def _user_mask(self, info, transform) -> np.ndarray | None:
+        """(H, W) bool keep-mask of a frame at the model resolution: its ``--masks`` PNG and the
+        alpha channel of an RGBA PNG input (both when both exist), or None."""
+        masks = []
+        if self.options.masks is not None:
+            path = Path(self.options.masks) / f"{info.name}.png"
+            if not path.is_file():
+                raise InputError(f"--masks: no mask {path} for frame {info.name} (one <frame name>.png per frame)")
+            masks.append(read_mask(path, threshold=128))
+        if info.path is not None and info.path.suffix.lower() == ".png":
+            alpha = read_alpha(info.path)
+            if alpha is not None:
+                masks.append(alpha)
+        if not masks:
+            return None
+        w0, h0 = transform.in_size
+        for m in masks:
+            if m.shape != (h0, w0):
+                raise InputError(
+                    f"the mask of frame {info.name} is {m.shape[1]}x{m.shape[0]} but the frame is {w0}x{h0}; "
+                    "masks must have the input image's size"
+                )
+        return transform.nearest(np.logical_and.reduce(masks), f"mask of {info.name}")
 
     @staticmethod
     def _world(raw: Mapping[str, dict], modalities: Mapping) -> tuple[np.ndarray | None, str | None]:
@@ -293,13 +359,12 @@ class Reconstructor:
         opts = self.options
         data = np.empty(0, _POINT_RECORD)
         if summary.points_total:
-            # memory-mapped: only the (at most max_points) exported records are read into memory
+            # memory-mapped: the positions and confidences are read for the whole-cloud filters,
+            # the colours only of the exported records
             stored = np.memmap(points_path, dtype=_POINT_RECORD, mode="r")
-            if len(stored) > opts.max_points:
-                idx = np.linspace(0, len(stored) - 1, opts.max_points).round().astype(np.int64)
-                data = np.array(stored[idx])
-            else:
-                data = np.array(stored)
+            idx, removed = cloud_selection(np.asarray(stored["xyz"]), np.asarray(stored["conf"]), self.filter)
+            summary.points_removed.update(removed)
+            data = np.array(stored[idx])
             del stored
         points, colors = np.asarray(data["xyz"], np.float64), np.asarray(data["rgb"], np.uint8)
         summary.points_exported = len(points)

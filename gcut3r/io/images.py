@@ -100,6 +100,21 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
+def read_alpha(path: str | Path, threshold: int = 128) -> np.ndarray | None:
+    """(H, W) bool of a PNG's alpha channel, ``alpha >= threshold`` (opaque = True), or None for
+    files without one (the PNG header's colour type is read first; only RGBA / grey-alpha PNGs are
+    decoded again)."""
+    data = _read_bytes(path, "image")
+    if data[:8] != _PNG or len(data) < 26 or data[25] not in (4, 6):
+        return None
+    raw = _decode(data, cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.ndim != 3 or raw.shape[2] not in (2, 4):
+        return None
+    alpha = raw[..., -1]
+    limit = threshold * 257 if alpha.dtype == np.uint16 else threshold
+    return alpha >= limit
+
+
 def read_mask(path: str | Path, threshold: int = 127) -> np.ndarray:
     """(H, W) bool of a grey-level mask image: pixel >= ``threshold``."""
     m = _decode(_read_bytes(path, "mask"), cv2.IMREAD_GRAYSCALE)

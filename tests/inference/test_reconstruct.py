@@ -208,3 +208,63 @@ def test_checkpoint_errors_and_early_rejection(capture, plain_ckpt, guided_ckpt,
     assert _run(root / "images", "--ckpt", guided_ckpt, "--out", tmp_path / "o", "--poses", tmp_path / "p.txt") == 2
     assert "5 poses but the input has 8 frames" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _cloud(out: Path) -> np.ndarray:
+    return np.asarray(trimesh.load(out / "points.ply").vertices)
+
+
+def _rows(points: np.ndarray) -> set[tuple[float, ...]]:
+    return {tuple(p) for p in np.round(points, 6)}
+
+
+def test_cloud_filters_masks_alpha_percentile_and_voxels(capture, plain_ckpt, tmp_path: Path):
+    """The export filters end to end: no point from a masked pixel (a masks folder, or the alpha
+    channel of RGBA inputs: the same cloud), the percentile keeps its exact share, voxels hold
+    one point each, and summary.json counts what each filter removed."""
+    root = capture["root"]
+    common = ["--ckpt", plain_ckpt, "--size", "224", "--max-frames", "3", "--conf-threshold", "1.0"]
+    assert _run(root / "images", *common, "--out", tmp_path / "all") == 0
+    everything = _cloud(tmp_path / "all")
+    total = json.loads((tmp_path / "all" / "summary.json").read_text())["points_exported"]
+    assert total == len(everything) > 0
+
+    h, w = cv2.imread(str(root / "images" / "0000.png")).shape[:2]
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    rgba = tmp_path / "rgba"
+    rgba.mkdir()
+    keep = np.zeros((h, w), np.uint8)
+    keep[:, : w // 2] = 255  # the left half is kept
+    for i in range(3):
+        cv2.imwrite(str(masks / f"{i:04d}.png"), keep)
+        bgr = cv2.imread(str(root / "images" / f"{i:04d}.png"))
+        cv2.imwrite(str(rgba / f"{i:04d}.png"), np.dstack([bgr, keep]))
+    assert _run(root / "images", *common, "--out", tmp_path / "masked", "--masks", masks) == 0
+    masked = _cloud(tmp_path / "masked")
+    summary = json.loads((tmp_path / "masked" / "summary.json").read_text())
+    assert 0 < len(masked) < total and summary["points_removed"]["masked"] == total - len(masked)
+    assert _rows(masked) <= _rows(everything)  # the same model outputs, fewer pixels
+    assert _run(rgba, *common, "--out", tmp_path / "alpha") == 0
+    assert np.array_equal(_cloud(tmp_path / "alpha"), masked)
+    black = tmp_path / "black"
+    black.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(black / f"{i:04d}.png"), np.zeros((h, w), np.uint8))
+    assert _run(root / "images", *common, "--out", tmp_path / "none", "--masks", black) == 0
+    assert json.loads((tmp_path / "none" / "summary.json").read_text())["points_exported"] == 0
+
+    assert _run(root / "images", *common, "--out", tmp_path / "p30", "--conf-percentile", "30") == 0
+    p30 = json.loads((tmp_path / "p30" / "summary.json").read_text())
+    assert p30["points_exported"] == total - int(np.floor(total * 0.3))
+    assert p30["points_removed"]["conf_percentile"] == int(np.floor(total * 0.3))
+
+    voxel = 0.05 * float(np.ptp(everything, axis=0).max())
+    assert _run(root / "images", *common, "--out", tmp_path / "vox", "--voxel-size", str(voxel)) == 0
+    cells = np.floor(_cloud(tmp_path / "vox") / voxel).astype(np.int64)
+    assert len(np.unique(cells, axis=0)) == len(cells) == len(np.unique(np.floor(everything / voxel), axis=0))
+
+    # errors are one line naming the option and the file
+    assert _run(root / "images", *common, "--out", tmp_path / "bad", "--masks", tmp_path / "nowhere") == 2
+    (masks / "0001.png").unlink()
+    assert _run(root / "images", *common, "--out", tmp_path / "bad2", "--masks", masks) == 2
