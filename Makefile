@@ -33,7 +33,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-# the CPU benchmark suite behind the README's Performance section (~40 min on 2 cores)
+# the CPU benchmark suite behind docs/performance.md (~40 min on 2 cores)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_224_linear --views 2 --threads 1 2 --priors cut3r none K P D KPD --repeats 3
 	$(BIN)/python benchmarks/bench_forward.py --presets cut3r_512_dpt --views 2 --threads 2 --priors cut3r none K P D KPD --repeats 2 --json benchmarks/results/bench_forward_512.json

@@ -1,6 +1,6 @@
 """Per-frame latency of ``CUT3R.forward_sequence`` for the official presets (random weights).
 
-Prints a table and writes JSON. Examples (what the README's Performance section reports)::
+Prints a table and writes JSON. Examples (what docs/performance.md reports)::
 
     python benchmarks/bench_forward.py --presets cut3r_224_linear --threads 1 2 --precision fp32 bf16
     python benchmarks/bench_forward.py --presets cut3r_512_dpt --views 2 --priors cut3r none K P D KPD

@@ -273,7 +273,13 @@ def main(
     from_shell = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in LIGHTNING_VERBS:
+        from gcut3r.recipes import resolve_config_args
         from gcut3r.train.cli import run
+
+        resolved = resolve_config_args(argv)  # --config demo: the shipped recipe, from any folder
+        if from_shell and resolved != argv:
+            sys.argv[1:] = resolved  # LightningCLI (and a DDP launcher re-running this command) read sys.argv
+        argv = resolved
 
         def lightning() -> int:
             run(None if from_shell else argv)  # LightningCLI reads sys.argv itself when run from the shell

@@ -30,12 +30,13 @@ from gcut3r.cli import user_errors_as_one_line
 
 
 def _demo(args: argparse.Namespace) -> int:
+    from gcut3r.recipes import resolve_recipe
     from workflows.demo.pipeline import DEFAULT_RECIPE, DemoOptions, run_demo
 
     h, w = (int(x) for x in args.size.lower().split("x"))
     options = DemoOptions(
         out=Path(args.out),
-        configs=[Path(c) for c in args.config] if args.config else [DEFAULT_RECIPE],
+        configs=[Path(resolve_recipe(c)) for c in args.config] if args.config else [DEFAULT_RECIPE],
         train_clips=args.train_clips,
         test_clips=args.test_clips,
         height=h,

@@ -82,6 +82,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def build_options(args: argparse.Namespace):
     """The :class:`~workflows.ablate.runner.AblateOptions` of the parsed arguments."""
     from gcut3r.errors import ConfigError
+    from gcut3r.recipes import resolve_recipe
     from workflows.ablate.launch import SlurmOptions, parse_time
     from workflows.ablate.runner import AblateOptions
     from workflows.ablate.spec import AblationSpec, load_spec, parse_axis, parse_reference, parse_seeds
@@ -95,7 +96,7 @@ def build_options(args: argparse.Namespace):
             )
         spec = AblationSpec(name="", base=[], axes=[])
     if args.config:
-        spec.base = [Path(c) for c in args.config]
+        spec.base = [Path(resolve_recipe(c)) for c in args.config]
     for text in args.axis:
         axis = parse_axis(text)
         spec.axes = [a for a in spec.axes if a.name != axis.name] + [axis]

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from gcut3r.errors import ConfigError, MissingFileError
+from gcut3r.recipes import resolve_recipe
 
 Direction = Literal["lower", "higher"]
 
@@ -229,7 +230,7 @@ def _str_list(value: Any, key: str) -> list[str]:
 def _overlays(value: Any, key: str) -> tuple[Path, ...]:
     if value is None or value == "base":
         return ()
-    return tuple(Path(p) for p in _str_list(value, key))
+    return tuple(Path(resolve_recipe(p)) for p in _str_list(value, key))
 
 
 def parse_axes(value: Any, key: str = "axes") -> list[Axis]:
@@ -264,7 +265,7 @@ def parse_axis(text: str) -> Axis:
                     f"--axis {name}: value {value!r} has no overlay; write {value}:file.yaml or {value}:base"
                 )
             files = "base"
-        overlays = () if files == "base" else tuple(Path(f) for f in files.split("+") if f)
+        overlays = () if files == "base" else tuple(Path(resolve_recipe(f)) for f in files.split("+") if f)
         values.append(AxisValue(value, overlays))
     return Axis(name, tuple(values))
 
@@ -322,7 +323,7 @@ def spec_from_mapping(data: Any, source: Path | None = None, default_name: str =
     seed_args = data.get("seed_args")
     return AblationSpec(
         name=str(data.get("name") or default_name),
-        base=[Path(p) for p in _str_list(data.get("base"), f"{where}: base")],
+        base=[Path(resolve_recipe(p)) for p in _str_list(data.get("base"), f"{where}: base")],
         axes=parse_axes(data.get("axes") or {}, f"{where}: axes"),
         seeds=list(seeds),
         reference={str(k): str(v) for k, v in reference.items()},
@@ -341,6 +342,7 @@ def load_spec(path: Path) -> AblationSpec:
     """Read a spec file (not yet checked: see :meth:`AblationSpec.check`)."""
     import yaml
 
+    path = Path(resolve_recipe(path))  # recipes/ablate/x.yaml: the shipped spec from any folder
     if not path.is_file():
         raise MissingFileError(f"--spec {path} does not exist")
     try:

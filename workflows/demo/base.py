@@ -107,7 +107,9 @@ def held_out_loader(shards: Path, seed: int = 0, size: tuple[int, int] = (64, 96
         write_synthetic_shards(
             shards, clips, split="test", progress=False, frames=8, height=size[0], width=size[1], seed=seed
         )
-    data = yaml.safe_load((REPO / "recipes" / "demo.yaml").read_text(encoding="utf-8"))["data"]["init_args"]
+    from workflows.demo.pipeline import DEFAULT_RECIPE
+
+    data = yaml.safe_load(DEFAULT_RECIPE.read_text(encoding="utf-8"))["data"]["init_args"]
     spec = DatasetSpec("synthetic_heldout", str(shards))
     dm = MixDataModule(
         [spec],

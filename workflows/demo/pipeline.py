@@ -37,11 +37,13 @@ from gcut3r.geometry.images import from_model_image
 from gcut3r.geometry.rigid import apply_rigid_np, relative_pose_np
 from gcut3r.guidance.registry import get_modality_class
 from gcut3r.inference.views import map_outputs
+from gcut3r.recipes import shipped_recipes
 from workflows.demo.base import base_record, extent_ratios, recipe_init_checkpoint, resolve_checkpoint
 from workflows.demo.evaluate import ComboResult, evaluate_combinations, gt_c2w_in_first
 from workflows.demo.report import write_report
 
-DEFAULT_RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "demo.yaml"
+#: recipes/demo.yaml of the checkout, or of the installed package (gcut3r.recipes)
+DEFAULT_RECIPE = (shipped_recipes() or Path(__file__).resolve().parents[2] / "recipes") / "demo.yaml"
 
 
 @dataclass
