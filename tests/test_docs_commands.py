@@ -17,21 +17,26 @@ PAGES = [REPO / "README.md", REPO / "recipes" / "README.md", *sorted((REPO / "do
 LIGHTNING_VERBS = ("fit", "validate", "test")
 
 
+def bash_lines(page: Path) -> list[list[str]]:
+    """argv of every line of the page's ```bash blocks (comments dropped, ``\\`` continuations
+    joined, leading ``VAR=value`` settings removed)."""
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            line = line.split(" #", 1)[0].strip()
+            if not line or line.startswith("#"):
+                continue
+            argv = shlex.split(line)
+            while argv and re.fullmatch(r"[A-Z_][A-Z0-9_]*=\S*", argv[0]):
+                argv = argv[1:]
+            if argv:
+                lines.append(argv)
+    return lines
+
+
 def doc_commands() -> list[tuple[str, list[str]]]:
     """(page, argv) of every ``gcut3r`` line of the pages' ```bash blocks."""
-    found = []
-    for page in PAGES:
-        for block in re.findall(r"```bash\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S):
-            for line in block.replace("\\\n", " ").splitlines():
-                line = line.split(" #", 1)[0].strip()
-                if not line or line.startswith("#"):
-                    continue
-                argv = shlex.split(line)
-                while argv and re.fullmatch(r"[A-Z_][A-Z0-9_]*=\S*", argv[0]):
-                    argv = argv[1:]
-                if argv and argv[0] == "gcut3r":
-                    found.append((str(page.relative_to(REPO)), argv))
-    return found
+    return [(str(page.relative_to(REPO)), argv) for page in PAGES for argv in bash_lines(page) if argv[0] == "gcut3r"]
 
 
 COMMANDS = doc_commands()

@@ -6,8 +6,6 @@ without guidance."""
 
 from __future__ import annotations
 
-import re
-import shlex
 from pathlib import Path
 
 import numpy as np
@@ -22,15 +20,10 @@ TABLES = ("tab:metrics_3d", "tab:metrics_videodepth", "tab:metrics_relpose", "ta
 
 
 def page_commands() -> list[list[str]]:
-    """The ``gcut3r`` command lines of the page's ```bash blocks (comments dropped, ``\\`` lines joined)."""
-    blocks = re.findall(r"```bash\n(.*?)```", PAGE.read_text(encoding="utf-8"), flags=re.S)
-    lines = []
-    for block in blocks:
-        for line in block.replace("\\\n", " ").splitlines():
-            line = line.split(" #", 1)[0].strip()
-            if line and not line.startswith("#"):
-                lines.append(shlex.split(line))
-    return lines
+    """The command lines of the page's ```bash blocks (:func:`tests.test_docs_commands.bash_lines`)."""
+    from tests.test_docs_commands import bash_lines
+
+    return bash_lines(PAGE)
 
 
 COMMANDS = page_commands()

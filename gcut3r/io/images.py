@@ -102,12 +102,16 @@ def read_rgb(path: str | Path) -> np.ndarray:
 
 def read_alpha(path: str | Path, threshold: int = 128) -> np.ndarray | None:
     """(H, W) bool of a PNG's alpha channel, ``alpha >= threshold`` (opaque = True), or None for
-    files without one (the PNG header's colour type is read first; only RGBA / grey-alpha PNGs are
-    decoded again)."""
-    data = _read_bytes(path, "image")
-    if data[:8] != _PNG or len(data) < 26 or data[25] not in (4, 6):
+    files without one: only the first 26 bytes (the PNG header's colour type) are read unless the
+    file is an RGBA / grey-alpha PNG, which is then read and decoded again."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(26)
+    except OSError as err:
+        raise InputError(f"cannot read image {path}: {err}") from err
+    if head[:8] != _PNG or len(head) < 26 or head[25] not in (4, 6):
         return None
-    raw = _decode(data, cv2.IMREAD_UNCHANGED)
+    raw = _decode(_read_bytes(path, "image"), cv2.IMREAD_UNCHANGED)
     if raw is None or raw.ndim != 3 or raw.shape[2] not in (2, 4):
         return None
     alpha = raw[..., -1]

@@ -121,10 +121,17 @@ def _prepare(task: CellTask) -> None:
         if old != task.fit_fingerprint:
             shutil.rmtree(root)  # the ablation's own folder (it has our cell.json), other settings
     root.mkdir(parents=True, exist_ok=True)
+    write_cell_record(task)
+    (root / "ablate.yaml").write_text(task.overlay)
+
+
+def write_cell_record(task: CellTask, **extra: str) -> None:
+    """``<cell>/cell.json``: what the cell runs (its identity, fit fingerprint, command lines),
+    plus ``extra`` fields (e.g. ``reused_from``)."""
     from gcut3r.train.results import write_json_atomic
 
     write_json_atomic(
-        record,
+        task.cell.root / "cell.json",
         {
             "cell": task.cell.id,
             "seed": task.cell.seed,
@@ -132,9 +139,9 @@ def _prepare(task: CellTask) -> None:
             "fit_fingerprint": task.fit_fingerprint,
             "fit": shlex.join(task.fit_command(False)),
             "measure": [shlex.join(c) for c in task.measure.commands(task.context)],
+            **extra,
         },
     )
-    (root / "ablate.yaml").write_text(task.overlay)
 
 
 def _check_checkpoint(task: CellTask, fit: dict) -> None:

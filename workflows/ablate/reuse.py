@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from gcut3r.errors import ConfigError
-from workflows.ablate.cells import CellTask
+from workflows.ablate.cells import CellTask, write_cell_record
 
 
 def finished_cells(sources: Sequence[Path]) -> dict[str, Path]:
@@ -61,16 +61,7 @@ def reuse(task: CellTask, source: Path) -> None:
         shutil.rmtree(root)  # holds at most the ablation's own overlay (no results, no checkpoint)
     shutil.copytree(source, root)
     results = json.loads((root / "results.json").read_text())
-    write_json_atomic(
-        root / "cell.json",
-        {
-            "cell": task.cell.id,
-            "seed": task.cell.seed,
-            "values": dict(task.cell.values),
-            "fit_fingerprint": task.fit_fingerprint,
-            "reused_from": str(source),
-        },
-    )
+    write_cell_record(task, reused_from=str(source))
     (root / "ablate.yaml").write_text(task.overlay)
     write_json_atomic(
         root / "results.json",
