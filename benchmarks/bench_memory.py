@@ -10,11 +10,19 @@ also ``torch.cuda.max_memory_allocated``::
 
     python benchmarks/bench_memory.py                                  # tiny and 224, 16/64/256 frames
     python benchmarks/bench_memory.py --presets cut3r_224_linear --frames 16 64 --amp bf16
+    python benchmarks/bench_memory.py --presets cut3r_tiny_dpt --frames 2000 --trace   # where growth comes from
+
+``--malloc-trim`` returns the C heap's free pages to the system (glibc ``malloc_trim``) before each
+RSS reading, which separates memory still in use from freed memory the allocator kept.
+``--trace`` starts :mod:`tracemalloc` after the first frame and prints the ten source lines
+whose Python allocations grew most by the last frame (tracing slows the run; memory that
+Python does not allocate, e.g. torch's CPU tensors, is seen in RSS only).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import platform
 import resource
@@ -22,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 SIZES = {"cut3r_tiny_dpt": (96, 128), "cut3r_224_linear": (224, 224), "cut3r_512_dpt": (384, 512)}
@@ -34,7 +43,7 @@ def _current_rss_mb() -> float:
     return pages * resource.getpagesize() / 2**20
 
 
-def _child(preset: str, frames: int, amp: str, threads: int) -> dict:
+def _child(preset: str, frames: int, amp: str, threads: int, trace: bool = False, trim: bool = False) -> dict:
     import cv2
     import torch
 
@@ -63,17 +72,34 @@ def _child(preset: str, frames: int, amp: str, threads: int) -> dict:
         rec = Reconstructor(model, root / "out", ReconstructOptions(size=size, progress=False, device=device, amp=amp))
         first: list[float] = []
         during: list[float] = []
+        snapshots: list[tracemalloc.Snapshot] = []
+
+        libc = ctypes.CDLL("libc.so.6") if trim else None
 
         def probe(i: int) -> None:
+            if libc is not None:
+                libc.malloc_trim(0)
             rss = _current_rss_mb()
             if i == 0:
                 first.append(rss)
+                if trace:
+                    tracemalloc.start(8)
+                    snapshots.append(tracemalloc.take_snapshot())
+            elif trace and i == frames - 1:
+                snapshots.append(tracemalloc.take_snapshot())
             during.append(rss)
 
         t0 = time.perf_counter()
         summary = rec.run(FrameSource(root / "images"), {}, on_frame=probe)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         cuda = torch.cuda.max_memory_allocated() / 2**20 if torch.cuda.is_available() else None
+        growth_sites = []
+        if len(snapshots) == 2:
+            for stat in snapshots[1].compare_to(snapshots[0], "traceback")[:10]:
+                frame = stat.traceback[-1]
+                growth_sites.append(
+                    dict(kb=stat.size_diff / 1024, count=stat.count_diff, site=f"{frame.filename}:{frame.lineno}")
+                )
         return dict(
             preset=preset,
             frames=frames,
@@ -81,6 +107,8 @@ def _child(preset: str, frames: int, amp: str, threads: int) -> dict:
             rss_after_first_frame_mb=first[0],
             max_rss_while_streaming_mb=max(during),
             rss_last_frame_mb=during[-1],
+            rss_at_fraction_mb=[during[min(len(during) - 1, int(f * len(during)))] for f in (0.1, 0.25, 0.5, 0.75)],
+            python_growth_sites=growth_sites,
             growth_mb=max(during) - first[0],
             cuda_peak_mb=cuda,
             frames_per_second=summary.frames_per_second,
@@ -94,26 +122,34 @@ def main() -> None:
     p.add_argument("--frames", nargs="+", type=int, default=[16, 64, 256])
     p.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--trace", action="store_true", help="tracemalloc: the sites whose allocations grew")
+    p.add_argument("--malloc-trim", action="store_true", help="glibc malloc_trim before each RSS reading")
     p.add_argument("--json", type=Path, default=Path("benchmarks/results/bench_memory.json"))
     p.add_argument("--child", nargs=2, metavar=("PRESET", "FRAMES"), help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
-        print(json.dumps(_child(args.child[0], int(args.child[1]), args.amp, args.threads)))
+        print(
+            json.dumps(_child(args.child[0], int(args.child[1]), args.amp, args.threads, args.trace, args.malloc_trim))
+        )
         return
     rows = []
     for preset in args.presets:
         for n in args.frames:
-            cmd = [
-                sys.executable,
-                __file__,
-                "--child",
-                preset,
-                str(n),
-                "--amp",
-                args.amp,
-                "--threads",
-                str(args.threads),
-            ]
+            cmd = (
+                [
+                    sys.executable,
+                    __file__,
+                    "--child",
+                    preset,
+                    str(n),
+                    "--amp",
+                    args.amp,
+                    "--threads",
+                    str(args.threads),
+                ]
+                + (["--trace"] if args.trace else [])
+                + (["--malloc-trim"] if args.malloc_trim else [])
+            )
             res = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if res.returncode:
                 print(res.stderr[-2000:], file=sys.stderr)
@@ -126,6 +162,8 @@ def main() -> None:
                 f"process peak {row['peak_rss_mb']:6.0f} MB, {row['frames_per_second']:.2f} frames/s",
                 flush=True,
             )
+            for site in row["python_growth_sites"]:
+                print(f"    {site['kb']:9.1f} kB {site['count']:+8d} blocks  {site['site']}")
     print(f"\namp {args.amp}, {args.threads} threads")
     print(
         "| preset | frames | RSS after frame 1 (MB) | max RSS streaming (MB) | growth (MB) | process peak (MB) | frames/s |"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import unquote
 
 from gcut3r.errors import ConfigError, UserError
 
@@ -24,10 +25,18 @@ class HubError(UserError, RuntimeError):
     """An ``hf://`` checkpoint that cannot be had (not on the Hub, not cached offline, ...)."""
 
 
+#: Hub revisions that contain "/" and are recognised as they are written: pull-request refs
+#: (``refs/pr/7``) and converted branches (``refs/convert/parquet``).
+_SLASHED_REFS = (("refs", "pr"), ("refs", "convert"))
+
+
 @dataclass(frozen=True)
 class HubPath:
-    """A parsed ``hf://ORG/REPO[@REVISION]/FILE``; REVISION is a branch, tag or commit hash
-    without ``/``."""
+    """A parsed ``hf://ORG/REPO[@REVISION]/FILE``.
+
+    REVISION is a branch, tag or commit hash; one with ``/`` in it is written either as a Hub ref
+    (``@refs/pr/7``, ``@refs/convert/NAME``) or URL-encoded (``@feature%2Fx`` for the branch
+    ``feature/x``)."""
 
     repo_id: str
     filename: str
@@ -37,16 +46,21 @@ class HubPath:
     def parse(cls, text: str) -> HubPath:
         rest = text[len(PREFIX) :]
         parts = rest.split("/")
+        usage = f"{text!r}: write a Hub checkpoint as hf://ORG/REPO[@REVISION]/FILE, e.g. hf://me/gcut3r-512/model.safetensors"
         if len(parts) < 3 or not all(parts):
-            raise ConfigError(
-                f"{text!r}: write a Hub checkpoint as hf://ORG/REPO[@REVISION]/FILE, e.g. hf://me/gcut3r-512/model.safetensors"
-            )
+            raise ConfigError(usage)
         org, repo, *path = parts
         revision = None
         if "@" in repo:
             repo, revision = repo.split("@", 1)
             if not repo or not revision:
                 raise ConfigError(f"{text!r}: the revision goes after the repository, hf://ORG/REPO@REVISION/FILE")
+            if (revision, path[0]) in _SLASHED_REFS:
+                if len(path) < 3:
+                    raise ConfigError(f"{text!r}: a ref revision is written @{revision}/{path[0]}/NAME/FILE")
+                revision = "/".join([revision, *path[:2]])
+                path = path[2:]
+            revision = unquote(revision)
         return cls(f"{org}/{repo}", "/".join(path), revision)
 
 

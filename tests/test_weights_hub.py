@@ -71,20 +71,28 @@ def test_bad_safetensors_files_are_one_line_errors(tmp_path):
 def test_hub_names_parse():
     assert HubPath.parse("hf://me/repo/model.safetensors") == HubPath("me/repo", "model.safetensors")
     assert HubPath.parse("hf://me/repo@v2/sub/m.pth") == HubPath("me/repo", "sub/m.pth", "v2")
+    assert HubPath.parse("hf://me/repo@refs/pr/7/m.pth") == HubPath("me/repo", "m.pth", "refs/pr/7")
+    assert HubPath.parse("hf://me/repo@refs/convert/st/a/m.pth") == HubPath("me/repo", "a/m.pth", "refs/convert/st")
+    assert HubPath.parse("hf://me/repo@feature%2Fx/m.pth") == HubPath("me/repo", "m.pth", "feature/x")
+    assert HubPath.parse("hf://me/refs/pr/m.pth") == HubPath("me/refs", "pr/m.pth")  # no @: plain path
+    with pytest.raises(ConfigError, match="@refs/pr/NAME/FILE"):
+        HubPath.parse("hf://me/repo@refs/pr/7")
     for bad in ("hf://me/model.safetensors", "hf://me/repo@/m.pth", "hf://me//m.pth"):
         with pytest.raises(ConfigError, match="hf://ORG/REPO"):
             HubPath.parse(bad)
     assert checkpoint_available("hf://me/repo/m.pth") and not checkpoint_available("missing.pth")
 
 
-def _fake_cache(cache: Path, weights: Path, revision: str = "main") -> None:
-    """The layout huggingface_hub keeps: models--ORG--REPO/{refs/REV, snapshots/COMMIT/FILE}."""
+def _fake_cache(cache: Path, weights: Path, revisions: tuple[str, ...] = ("main",)) -> None:
+    """The layout huggingface_hub keeps: models--ORG--REPO/{refs/REV, snapshots/COMMIT/FILE}
+    (a revision with "/" is a nested file under refs/)."""
     commit = "0123456789abcdef0123456789abcdef01234567"
     repo = cache / "models--me--gcut3r-tiny"
     (repo / "snapshots" / commit).mkdir(parents=True)
     (repo / "snapshots" / commit / "model.safetensors").write_bytes(weights.read_bytes())
-    (repo / "refs").mkdir()
-    (repo / "refs" / revision).write_text(commit)
+    for revision in revisions:
+        (repo / "refs" / revision).parent.mkdir(parents=True, exist_ok=True)
+        (repo / "refs" / revision).write_text(commit)
 
 
 def _in_offline_process(code: str, cache: Path) -> subprocess.CompletedProcess:
@@ -94,14 +102,15 @@ def _in_offline_process(code: str, cache: Path) -> subprocess.CompletedProcess:
 
 def test_hf_names_resolve_from_the_cache_offline(tmp_path, guided):
     gcut3r.save_model(guided, tmp_path / "w.safetensors")
-    _fake_cache(tmp_path / "cache", tmp_path / "w.safetensors", revision="v1")
+    _fake_cache(tmp_path / "cache", tmp_path / "w.safetensors", revisions=("v1", "refs/pr/7"))
     ref = {k: v for k, v in guided.state_dict().items()}
     torch.save(ref, tmp_path / "ref.pt")
     code = (
         "import torch, gcut3r\n"
-        "m = gcut3r.load_model('hf://me/gcut3r-tiny@v1/model.safetensors')\n"
         f"ref = torch.load({str(tmp_path / 'ref.pt')!r}, weights_only=True)\n"
-        "assert all(torch.equal(m.state_dict()[k], v) for k, v in ref.items())\n"
+        "for rev in ('v1', 'refs/pr/7'):\n"
+        "    m = gcut3r.load_model(f'hf://me/gcut3r-tiny@{rev}/model.safetensors')\n"
+        "    assert all(torch.equal(m.state_dict()[k], v) for k, v in ref.items())\n"
         "print('ok', type(m).__name__)\n"
     )
     done = _in_offline_process(code, tmp_path / "cache")

@@ -346,7 +346,7 @@ class CUT3R(nn.Module):
         assert new_state_feat is not None
         new_mem = self.pose_retriever.update_mem(state.mem, query, dec[depth][:, 0:1])
         rate = None
-        if self.state_update == "ttt3r" and state.num_views > 0:  # the first view of a state: rate 1
+        if self.state_update == "ttt3r":  # fresh samples (new state, or just reset) take rate 1
             rate, self._state_rate = self._state_rate, None
         new_state = state.updated(new_state_feat, new_mem, view.update, view.reset, rate=rate)
         return head_input, (new_state if context is None else replace(new_state, context=context))

@@ -51,6 +51,10 @@ class RecurrentState:
             their pose token from ``mem``).
         context: Per-sample sequence values of extensions (G-CUT3R keeps e.g. the reference pose
             of pose priors here); name -> tensor with leading dimension B.
+        fresh: (B,) bool, samples whose state is still the initial one (no view written since
+            the state was created or since their last ``reset``); None: every sample is fresh
+            exactly when ``num_views == 0``. A rate-based update (TTT3R) starts each fresh
+            sample from the decoder output (rate 1), as on a new state.
     """
 
     state_feat: Tensor
@@ -60,10 +64,17 @@ class RecurrentState:
     init_mem: Tensor
     num_views: int = 0
     context: Mapping[str, Tensor] = field(default_factory=dict)
+    fresh: Tensor | None = None
 
     @property
     def batch(self) -> int:
         return int(self.state_feat.shape[0])
+
+    def fresh_mask(self) -> Tensor:
+        """(B,) bool: the samples whose state is still the initial one (see ``fresh``)."""
+        if self.fresh is not None:
+            return self.fresh
+        return torch.full((self.batch,), self.num_views == 0, dtype=torch.bool, device=self.state_feat.device)
 
     def detach(self) -> RecurrentState:
         """The same state cut from the autograd graph (truncated back-propagation): every tensor,
@@ -88,6 +99,7 @@ class RecurrentState:
             move(self.init_mem),
             self.num_views,
             {k: move(v) for k, v in self.context.items()},
+            move(self.fresh),
         )
 
     def updated(
@@ -101,10 +113,11 @@ class RecurrentState:
             update: (B,) bool, samples whose state is replaced (``img_mask & update``).
             reset: (B,) bool, samples reset to the initial state afterwards.
             rate: (B, S) per-token update rate in [0, 1] (TTT3R), or None: the decoder output
-                replaces the state (CUT3R).
+                replaces the state (CUT3R). Fresh samples (``fresh_mask``) take rate 1.
         """
-        if rate is not None:  # TTT3R: S_t = rate * S_new + (1 - rate) * S_{t-1}, per state token
-            r_ = rate[:, :, None].to(new_state_feat.dtype)
+        fresh = self.fresh_mask()
+        if rate is not None and self.num_views > 0:  # TTT3R: S_t = b S_new + (1 - b) S_{t-1}, per token
+            r_ = torch.where(fresh[:, None], torch.ones_like(rate), rate)[:, :, None].to(new_state_feat.dtype)
             new_state_feat = r_ * new_state_feat + (1 - r_) * self.state_feat
         u = update[:, None, None].to(new_state_feat.dtype)
         state_feat = new_state_feat * u + self.state_feat * (1 - u)
@@ -112,4 +125,5 @@ class RecurrentState:
         r = reset[:, None, None].to(state_feat.dtype)
         state_feat = self.init_state_feat * r + state_feat * (1 - r)
         mem = self.init_mem * r + mem * (1 - r)
-        return replace(self, state_feat=state_feat, mem=mem, num_views=self.num_views + 1)
+        fresh = (fresh & ~update.to(fresh.device)) | reset.to(fresh.device)
+        return replace(self, state_feat=state_feat, mem=mem, num_views=self.num_views + 1, fresh=fresh)

@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
     from gcut3r.eval.suites import SUITES
     from gcut3r.guidance.combinations import all_combinations, combination_key, parse_combination, short_label
     from gcut3r.inference.cli import CHECKPOINT_HELP
-    from gcut3r.inference.reconstruct import check_reset_every, model_modalities, model_size
+    from gcut3r.inference.reconstruct import model_modalities, model_size
+    from gcut3r.inference.segments import check_segments
 
     # the protocol and the flags over it first, so that a bad value fails before anything slow
     sequences = args.sequences.split(",") if args.sequences else None
@@ -123,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     if not Path(args.data).is_dir():
         raise InputError(f"--data {args.data} is not a folder")
     check_sweep_syntax(args.prior_noise)  # before the checkpoint loads; names need its modalities
-    check_reset_every(args.reset_every)
+    check_segments(args.reset_every, args.reset_overlap)
     if args.save_scenes < 0:
         raise ConfigError(f"--save-scenes must be >= 0, got {args.save_scenes}")
     out = Path(args.out or f"eval_results/{args.suite}")
@@ -170,7 +171,12 @@ def run(args: argparse.Namespace) -> int:
         saver = SceneSaver(out, args.save_scenes, modalities)
     records, notes = evaluate(
         suite,
-        ModelPredictor(model, None if args.amp == "none" else args.amp, reset_every=args.reset_every),
+        ModelPredictor(
+            model,
+            None if args.amp == "none" else args.amp,
+            reset_every=args.reset_every,
+            reset_overlap=args.reset_overlap,
+        ),
         args.data,
         plan,
         modalities=modalities,
@@ -185,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
         "prior_noise": args.prior_noise,
         "max_frames": args.max_frames,
         "reset_every": args.reset_every,
+        "reset_overlap": args.reset_overlap,
         "state_update": args.state_update,
         **resolved.meta(),
     }

@@ -21,7 +21,7 @@ import torch
 from gcut3r.backbone.model import CUT3R
 from gcut3r.eval.inputs import SequenceInputs
 from gcut3r.geometry.camera import unproject_depth_np
-from gcut3r.inference.reconstruct import check_reset_every, segment_world
+from gcut3r.inference.segments import chain_segment, check_segments, segment_starts
 from gcut3r.inference.views import map_outputs
 
 
@@ -36,15 +36,18 @@ class ModelPredictor:
         model: CUT3R or G-CUT3R in eval mode.
         amp: None (float32, as the official evaluation), ``"bf16"`` or ``"fp16"``.
         reset_every: A fresh state every this many frames, as ``gcut3r reconstruct --reset-every``:
-            segments [0, N), [N - 1, 2N), ... share their first frame with the previous one and are
-            chained through it (:func:`gcut3r.inference.reconstruct.segment_world`); None: one run.
+            segments [0, N), [N - K, 2N), ... re-read the previous segment's last K frames first and
+            are chained through them (:mod:`gcut3r.inference.segments`); None: one run.
+        reset_overlap: K, the frames consecutive segments share (1: rigid through one frame).
     """
 
-    def __init__(self, model: CUT3R, amp: str | None = None, reset_every: int | None = None) -> None:
+    def __init__(
+        self, model: CUT3R, amp: str | None = None, reset_every: int | None = None, reset_overlap: int = 1
+    ) -> None:
         self.model = model.eval()
         self.amp = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(amp or "")
-        check_reset_every(reset_every)
-        self.reset_every = reset_every
+        check_segments(reset_every, reset_overlap)
+        self.reset_every, self.reset_overlap = reset_every, reset_overlap
 
     def _run(self, views: list[dict]) -> list[dict]:
         dev = self.model.device
@@ -55,17 +58,21 @@ class ModelPredictor:
             return self.model.forward_sequence(views, mode="batched")
 
     def __call__(self, inputs: SequenceInputs) -> list[dict[str, np.ndarray]]:
-        n, views = len(inputs.views), inputs.views
-        if self.reset_every is None or n <= self.reset_every:
-            frames = [map_outputs(o, inputs.transform, estimate_K=False) for o in self._run(views)]
-        else:
-            frames = [map_outputs(o, inputs.transform, estimate_K=False) for o in self._run(views[: self.reset_every])]
-            for start in range(self.reset_every, n, self.reset_every):
-                shared = start - 1
-                outs = self._run(views[shared : start + self.reset_every])
-                first = map_outputs(outs[0], inputs.transform, estimate_K=False)
-                world = segment_world(frames[shared].c2w, first.c2w)
-                frames += [map_outputs(o, inputs.transform, world, estimate_K=False) for o in outs[1:]]
+        views, frames = inputs.views, []
+        for read, start, end in segment_starts(len(views), self.reset_every, self.reset_overlap):
+            outs = self._run(views[read:end])
+            world, scale = None, 1.0
+            if start:  # chained through the re-read frames [read, start)
+                again = [map_outputs(o, inputs.transform, estimate_K=False) for o in outs[: start - read]]
+                world, scale = chain_segment(
+                    [f.c2w for f in frames[read:start]],
+                    [f.c2w for f in again],
+                    [f.depth for f in frames[read:start]],
+                    [f.depth for f in again],
+                )
+            frames += [
+                map_outputs(o, inputs.transform, world, estimate_K=False, scale=scale) for o in outs[start - read :]
+            ]
         return [
             {
                 "pts3d_in_self_view": f.points_self,

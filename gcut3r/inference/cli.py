@@ -20,12 +20,13 @@ RESERVED_OPTIONS = frozenset(
     | {"max-points", "device", "amp", "no-progress", "help", "h"}
     | {"conf-percentile", "edge-depth-jump", "edge-normal-deg", "voxel-size", "masks"}
     | {"view", "view-host", "view-port", "view-points", "scene-format", "reset-every", "check-priors"}
-    | {"state-update"}
+    | {"state-update", "reset-overlap"}
 )
 
 
 def add_recurrence_options(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """``--state-update`` and ``--reset-every``, shared by ``reconstruct`` and ``eval``."""
+    """``--state-update``, ``--reset-every`` and ``--reset-overlap``, shared by ``reconstruct``
+    and ``eval``."""
     from gcut3r.backbone.model import STATE_UPDATES
 
     p.add_argument(
@@ -40,6 +41,14 @@ def add_recurrence_options(p: argparse.ArgumentParser | argparse._ArgumentGroup)
         default=None,
         metavar="N",
         help="fresh recurrent state every N frames, segments chained through a shared frame (long captures)",
+    )
+    p.add_argument(
+        "--reset-overlap",
+        type=int,
+        default=1,
+        metavar="K",
+        help="with --reset-every: frames consecutive segments share (1: rigid through one frame; "
+        "K >= 2: Sim(3) fit over K frames, scale from their depths)",
     )
 
 
@@ -196,9 +205,11 @@ def run(args: argparse.Namespace) -> int:
     from gcut3r.checkpoint import checkpoint_available, load_model
     from gcut3r.inference.prior_files import read_prior_files
     from gcut3r.inference.reconstruct import ReconstructOptions, Reconstructor, check_model_priors
+    from gcut3r.inference.segments import check_segments
     from gcut3r.io.frames import FrameSource
     from gcut3r.io.outputs import check_output_dir
 
+    check_segments(args.reset_every, args.reset_overlap)  # option values first: before anything is read
     if not args.ckpt:
         raise InputError(f"--ckpt is required: {CHECKPOINT_HELP}")
     if not checkpoint_available(args.ckpt):
@@ -239,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         amp=args.amp,
         reset_every=args.reset_every,
+        reset_overlap=args.reset_overlap,
         check_priors=args.check_priors,
         progress=not args.no_progress,
         overwrite=args.overwrite,

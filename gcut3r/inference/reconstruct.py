@@ -21,6 +21,7 @@ import json
 import sys
 import time
 import warnings
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -31,7 +32,7 @@ import torch
 
 from gcut3r.backbone.model import CUT3R
 from gcut3r.backbone.pose_encoding import pose_encoding_to_c2w
-from gcut3r.errors import ConfigError, InputError
+from gcut3r.errors import InputError
 from gcut3r.geometry.image_transform import plan_transform
 from gcut3r.guidance.modality import PriorTrack
 from gcut3r.inference.exports import (
@@ -43,8 +44,10 @@ from gcut3r.inference.exports import (
     write_point_cloud,
 )
 from gcut3r.inference.filters import CloudFilter, cloud_selection, pixel_mask
+from gcut3r.inference.heap import release_free_heap
 from gcut3r.inference.preview import save_preview
 from gcut3r.inference.prior_files import check_track, priors_for_frame
+from gcut3r.inference.segments import chain_segment, check_segments
 from gcut3r.inference.views import build_view, map_outputs
 from gcut3r.io.frames import FrameSource
 from gcut3r.io.images import read_alpha, read_mask
@@ -79,9 +82,11 @@ class ReconstructOptions:
         device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda"``, ``"cuda:1"``...
         amp: ``"none"`` (float32), ``"bf16"`` or ``"fp16"`` autocast.
         reset_every: Start a fresh recurrent state every this many frames (None: never): the last
-            frame of a segment is fed again as the first view of the next, and the next segment's
-            frame is chained to the world through it (its pose in the previous segment; with a
-            world-fixing prior on it, through that prior's world).
+            ``reset_overlap`` frames of a segment are fed again as the first views of the next,
+            and the next segment is chained to the world through them
+            (:mod:`gcut3r.inference.segments`: rigid through one shared frame, a Sim(3) fit over
+            several; with a world-fixing prior on the first shared frame, through that prior's world).
+        reset_overlap: How many frames consecutive segments share (1 <= K < ``reset_every``).
         check_priors: Check the given priors' conventions on this many first frames, run once
             without priors (:mod:`gcut3r.inference.prior_check`; warns, never changes them); 0 = off.
         progress: Print a progress line with frames/s to stderr.
@@ -103,6 +108,7 @@ class ReconstructOptions:
     device: str = "auto"
     amp: Literal["none", "bf16", "fp16"] = "none"
     reset_every: int | None = None
+    reset_overlap: int = 1
     check_priors: int = 4
     progress: bool = True
     overwrite: bool = False
@@ -132,6 +138,9 @@ class ReconstructionSummary:
     #: Recurrent-state segments (``reset_every``; 1 without resets).
     segments: int = 1
     reset_every: int | None = None
+    reset_overlap: int = 1
+    #: Per chained segment (2, 3, ...): the scale the chaining applied (1 with one shared frame).
+    segment_scales: list[float] = field(default_factory=list)
     #: Per checked prior: disagreement of each reading with the image-only prediction, and the
     #: reading that agreed clearly better with its fix (None: the given one is fine).
     prior_check: dict[str, dict] = field(default_factory=dict)
@@ -163,17 +172,8 @@ class StreamedFrame:
     c2w_prior: np.ndarray | None
 
 
-def check_reset_every(n: int | None) -> None:
-    """A ``reset_every`` of None (no resets) or at least 2 frames (ConfigError otherwise)."""
-    if n is not None and n < 2:
-        raise ConfigError(f"--reset-every must be >= 2 frames, got {n}")
-
-
-def segment_world(c2w_shared_world: np.ndarray, c2w_shared_segment: np.ndarray) -> np.ndarray:
-    """(4, 4) segment-to-world transform of a new recurrent segment: it maps the shared frame's
-    pose in the new segment (``c2w_shared_segment``) exactly onto its pose in the world
-    (``c2w_shared_world``, from the previous segment). Poses (4, 4) camera-to-frame."""
-    return np.asarray(c2w_shared_world, np.float64) @ np.linalg.inv(np.asarray(c2w_shared_segment, np.float64))
+#: Frames between two :func:`gcut3r.inference.heap.release_free_heap` calls while streaming.
+TRIM_EVERY = 64
 
 
 def model_size(model: CUT3R) -> int:
@@ -217,7 +217,7 @@ class Reconstructor:
         self.options = options or ReconstructOptions()
         if self.options.size not in (None, 224, 512):
             raise InputError(f"--size must be 512 or 224, got {self.options.size}")
-        check_reset_every(self.options.reset_every)
+        check_segments(self.options.reset_every, self.options.reset_overlap)
         o = self.options
         self.filter = CloudFilter(  # ConfigError (one line) for a bad setting
             conf_threshold=o.conf_threshold,
@@ -279,8 +279,10 @@ class Reconstructor:
         overflow = 0
         dropped: dict[str, int] = {}
         state = None
-        segments = 1
-        last: tuple[dict, dict, np.ndarray] | None = None  # (view, priors, c2w) of the previous frame
+        segments, scales = 1, []
+        scale = 1.0  # of the current segment
+        # (view, priors, c2w, depth) of the last reset_overlap frames, for the next segment's chaining
+        recent: deque[tuple[dict, dict, np.ndarray, np.ndarray]] = deque(maxlen=opts.reset_overlap)
         t0 = time.perf_counter()
         n_points = 0
         autocast = {"bf16": torch.bfloat16, "fp16": torch.float16}.get(opts.amp)
@@ -317,9 +319,10 @@ class Reconstructor:
                 c2w_prior = prior_origin @ prior_pose if prior_pose is not None and prior_origin is not None else None
                 img = transform.image(rgb)
                 view = build_view(rgb, transform, raw, modalities, self.device, model_rgb=img)
-                if opts.reset_every and i % opts.reset_every == 0 and last is not None:
-                    state, world = self._restart(*last, modalities, autocast, world_from is not None)
+                if opts.reset_every and i % opts.reset_every == 0 and recent:
+                    state, world, scale = self._restart(list(recent), modalities, autocast, world_from is not None)
                     segments += 1
+                    scales.append(scale)
                 with (
                     torch.inference_mode(),
                     torch.autocast(self.device.type, dtype=autocast, enabled=autocast is not None),
@@ -332,9 +335,9 @@ class Reconstructor:
                         "check its priors' units and magnitudes, or run with --amp none"
                     )
                 K_prior = self._intrinsics(raw, modalities)
-                frame = map_outputs(out, transform, world, K_prior, opts.points_from)
+                frame = map_outputs(out, transform, world, K_prior, opts.points_from, scale=scale)
                 if opts.reset_every:
-                    last = (view, raw, frame.c2w)
+                    recent.append((view, raw, frame.c2w, frame.depth))
                 h, w = img.shape[:2]
                 cameras.append(
                     CameraRecord(
@@ -362,7 +365,7 @@ class Reconstructor:
                 np.save(self.out / "confidence" / f"{info.name}.npy", frame.conf_self)
                 cross = frame.points if opts.points_from == "cross" else None
                 if cross is None:  # the viewer can switch sources: keep the cross-view points too
-                    cross = map_outputs(out, transform, world, K_prior, "cross", estimate_K=False).points
+                    cross = map_outputs(out, transform, world, K_prior, "cross", estimate_K=False, scale=scale).points
                     cross_conf = out["conf"][0].float().cpu().numpy()
                 else:
                     cross_conf = frame.conf
@@ -386,6 +389,8 @@ class Reconstructor:
                 del out
                 if observer is not None:
                     observer(StreamedFrame(i, info.name, img, frame.points, keep, frame.c2w, frame.K, c2w_prior))
+                if i % TRIM_EVERY == TRIM_EVERY - 1:
+                    release_free_heap()  # freed buffers back to the system: flat RSS on long streams
                 if on_frame is not None:
                     on_frame(i)
                 if opts.progress:
@@ -415,6 +420,8 @@ class Reconstructor:
             points_removed=dropped,
             segments=segments,
             reset_every=opts.reset_every,
+            reset_overlap=opts.reset_overlap,
+            segment_scales=scales,
             prior_check={c.modality: {"scores": c.scores, "better": c.better, "fix": c.fix} for c in checks},
         )
         self._finish(points_path, cameras, summary, size)
@@ -422,26 +429,31 @@ class Reconstructor:
 
     def _restart(
         self,
-        view: dict,
-        raw: Mapping[str, dict],
-        c2w_world: np.ndarray,
+        shared: Sequence[tuple[dict, Mapping[str, dict], np.ndarray, np.ndarray]],
         modalities: Mapping,
         autocast,
         prior_world_run: bool,
-    ) -> tuple[object, np.ndarray]:
-        """A fresh state from the shared frame (``view``, the previous segment's last) and the
-        world of the new segment: the shared frame's world-fixing prior if it has one, else the
-        transform that puts the shared frame's new prediction onto its previous pose ``c2w_world``."""
-        with (
-            torch.inference_mode(),
-            torch.autocast(self.device.type, dtype=autocast, enabled=autocast is not None),
-        ):
-            out, state = self.model.step(view, None)
-        prior_world, _ = self._world(raw, modalities) if prior_world_run else (None, None)
+    ) -> tuple[object, np.ndarray, float]:
+        """A fresh state from the shared frames (``(view, priors, c2w in the world, depth)`` of the
+        previous segment's last K frames, fed again in order) and the new segment's
+        ``(world, scale)``: the first shared frame's world-fixing prior if it has one (scale 1),
+        else :func:`gcut3r.inference.segments.chain_segment` of their new predictions onto their
+        previous poses and depths."""
+        state, poses, depths = None, [], []
+        for view, _, _, _ in shared:
+            with (
+                torch.inference_mode(),
+                torch.autocast(self.device.type, dtype=autocast, enabled=autocast is not None),
+            ):
+                out, state = self.model.step(view, state)
+            poses.append(pose_encoding_to_c2w(out["camera_pose"][0].double().cpu()).numpy())
+            depths.append(out["pts3d_in_self_view"][0, ..., 2].float().cpu().numpy())
+            del out
+        prior_world, _ = self._world(shared[0][1], modalities) if prior_world_run else (None, None)
         if prior_world is not None:  # only when the run is in a prior's world (frame 0 fixed it)
-            return state, prior_world
-        c2w_segment = pose_encoding_to_c2w(out["camera_pose"][0].double().cpu()).numpy()
-        return state, segment_world(c2w_world, c2w_segment)
+            return state, prior_world, 1.0
+        world, scale = chain_segment([c for _, _, c, _ in shared], poses, [d for *_, d in shared], depths)
+        return state, world, scale
 
     def _user_mask(self, info, transform) -> np.ndarray | None:
         """(H, W) bool keep-mask of a frame at the model resolution: its ``--masks`` PNG and the

@@ -101,6 +101,7 @@ def map_outputs(
     points_from: str = "cross",
     sample: int = 0,
     estimate_K: bool = True,
+    scale: float = 1.0,
 ) -> FrameOutputs:
     """Model outputs of one view -> :class:`FrameOutputs` of one sample.
 
@@ -118,6 +119,8 @@ def map_outputs(
         estimate_K: Fit K to the self-view points when no ``K`` is given (False: ``K`` and
             ``K_input`` are None, ``K_source`` ``"none"``; saves the fit when only points and poses
             are needed).
+        scale: Multiply every metric output (points, depth, the pose's translation) before
+            ``world`` is applied: a chained segment's scale (:mod:`gcut3r.inference.segments`).
     """
     pts_self = out["pts3d_in_self_view"][sample].float().cpu().numpy()
     conf_self = out["conf_self"][sample].float().cpu().numpy()
@@ -128,6 +131,9 @@ def map_outputs(
     else:
         pts = apply_rigid_np(c2w, pts_self.astype(np.float64))
         conf = conf_self
+    if scale != 1.0:
+        pts_self, pts = (pts_self * scale).astype(np.float32), pts * scale
+        c2w[:3, 3] *= scale
     if world is not None:
         c2w = world @ c2w
         pts = apply_rigid_np(world, pts)

@@ -37,6 +37,44 @@ def test_the_rate_blends_old_and_new_state_per_token():
     torch.testing.assert_close(out.state_feat[1], old[1])  # a view that does not update the state
 
 
+def test_a_sample_reset_inside_a_batch_starts_fresh_with_rate_one():
+    old, init = torch.randn(2, 4, 3), torch.randn(2, 4, 3)
+    mem = torch.zeros(2, 1, 6)
+    state = RecurrentState(old, None, mem, init, mem.clone(), 3, fresh=torch.tensor([True, False]))
+    new, rate = torch.randn(2, 4, 3), torch.rand(2, 4)
+    yes, no = torch.tensor([True, True]), torch.tensor([False, False])
+    out = state.updated(new, mem, yes, no, rate=rate)
+    torch.testing.assert_close(out.state_feat[0], new[0], rtol=0, atol=0)  # fresh: the decoder output as it is
+    torch.testing.assert_close(out.state_feat[1], rate[1, :, None] * new[1] + (1 - rate[1, :, None]) * old[1])
+    assert out.fresh.tolist() == [False, False]
+    # a reset marks the sample fresh again; a view that does not update keeps it fresh
+    after = out.updated(new, mem, yes, torch.tensor([False, True]), rate=rate)
+    assert after.fresh.tolist() == [False, True]
+    kept = after.updated(new, mem, torch.tensor([True, False]), no, rate=rate)
+    assert kept.fresh.tolist() == [False, True]
+    # without a mask, a state is fresh exactly on its first view
+    assert RecurrentState(old, None, mem, init, mem, 0).fresh_mask().tolist() == [True, True]
+    assert RecurrentState(old, None, mem, init, mem, 2).fresh_mask().tolist() == [False, False]
+
+
+def test_ttt3r_after_a_per_sample_reset_matches_the_cut3r_rule_for_that_sample():
+    torch.manual_seed(0)
+    model = gcut3r.create_model("cut3r_tiny_dpt").eval()
+    torch.manual_seed(2)
+    views = [{"img": torch.rand(2, 3, 64, 64) * 2 - 1, "true_shape": torch.tensor([[64, 64]] * 2)} for _ in range(3)]
+    views[1]["reset"] = torch.tensor([True, False])  # sample 0 starts over after view 1
+    states = {}
+    with torch.no_grad():
+        for rule in ("cut3r", "ttt3r"):
+            model.set_state_update(rule)
+            _, trail = model(views, return_state=True)
+            states[rule] = trail[-1]
+    cut, ttt = states["cut3r"].state_feat, states["ttt3r"].state_feat
+    # sample 0 was fresh at view 2: rate 1, the same state as CUT3R's; sample 1 was blended
+    torch.testing.assert_close(ttt[0], cut[0], rtol=0, atol=0)
+    assert (ttt[1] - cut[1]).abs().max() > 1e-4
+
+
 def _views(n=3):
     torch.manual_seed(1)
     return [{"img": torch.randn(1, 3, 64, 64), "true_shape": torch.tensor([[64, 64]])} for _ in range(n)]

@@ -276,7 +276,7 @@ def test_reset_every_in_the_model_predictor_chains_independent_segments(fake_dat
     from gcut3r.eval.benchmarks import read_benchmark
     from gcut3r.eval.inputs import prepare_inputs
     from gcut3r.eval.predictors import ModelPredictor
-    from gcut3r.inference.reconstruct import segment_world
+    from gcut3r.inference.segments import segment_world
 
     seq = read_benchmark("tum", str(fake_data), None, None)[0]
     model = gcut3r.load_model(tiny_guided)
@@ -298,10 +298,42 @@ def test_reset_every_in_the_model_predictor_chains_independent_segments(fake_dat
         ModelPredictor(model, reset_every=1)
 
 
+def test_reset_overlap_in_the_model_predictor(fake_data, tiny_guided):
+    """``ModelPredictor(reset_every=3, reset_overlap=2)`` on 6 frames: segments [0 1 2] and
+    [1 2 | 3 4 5]; the second is its own run moved by the Sim(3) of the two re-read frames."""
+    from dataclasses import replace as dc_replace
+
+    from gcut3r.eval.benchmarks import read_benchmark
+    from gcut3r.eval.inputs import prepare_inputs
+    from gcut3r.eval.predictors import ModelPredictor
+    from gcut3r.inference.segments import apply_chain, chain_segment
+
+    seq = read_benchmark("tum", str(fake_data), None, None)[0]
+    model = gcut3r.load_model(tiny_guided)
+    inputs = prepare_inputs(seq, 224, "crop", (), None, 0, None, "cpu", {})
+    chained = ModelPredictor(model, reset_every=3, reset_overlap=2)(inputs)
+    assert len(chained) == 6
+    plain = ModelPredictor(model)
+    first = plain(dc_replace(inputs, views=inputs.views[:3]))
+    for i in range(3):
+        assert np.array_equal(chained[i]["pts3d_in_self_view"], first[i]["pts3d_in_self_view"])
+    alone = plain(dc_replace(inputs, views=inputs.views[1:]))
+    T, s = chain_segment(
+        [chained[i]["c2w"] for i in (1, 2)],
+        [alone[k]["c2w"] for k in (0, 1)],
+        [chained[i]["pts3d_in_self_view"][..., 2] for i in (1, 2)],
+        [alone[k]["pts3d_in_self_view"][..., 2] for k in (0, 1)],
+    )
+    for i in (3, 4, 5):
+        got, ref = chained[i], alone[i - 1]
+        np.testing.assert_allclose(got["pts3d_in_self_view"], ref["pts3d_in_self_view"] * s, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(got["c2w"], apply_chain(ref["c2w"], T, s), atol=1e-9)
+
+
 def test_cli_state_update_and_reset_every_are_recorded(fake_data, tiny_guided, tmp_path):
     out = tmp_path / "ttt"
     args = ["relpose", "--data", fake_data, "--ckpt", tiny_guided, "--priors", "none", "--size", "224"]
     args += ["--datasets", "tum", "--out", out, "--device", "cpu", "--state-update", "ttt3r", "--reset-every", "3"]
     assert _eval(*args) == 0
     meta = json.loads((out / "relpose.json").read_text())["meta"]
-    assert meta["state_update"] == "ttt3r" and meta["reset_every"] == 3
+    assert meta["state_update"] == "ttt3r" and meta["reset_every"] == 3 and meta["reset_overlap"] == 1

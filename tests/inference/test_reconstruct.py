@@ -314,7 +314,7 @@ def test_reset_every_equals_independent_segments_chained(capture, plain_ckpt, tm
     """``reset_every=3`` on 8 frames: segments [0 1 2], [2 3 4 5], [5 6 7] (the shared frame fed
     again first). Each frame's camera-frame outputs equal an independent run on its segment bit for
     bit; its pose is that run's, moved by the transform that puts the shared frame on its pose."""
-    from gcut3r.inference.reconstruct import segment_world
+    from gcut3r.inference.segments import segment_world
 
     model = gcut3r.load_model(plain_ckpt)
     opts = ReconstructOptions(size=224, progress=False, reset_every=3)
@@ -341,12 +341,48 @@ def test_reset_every_equals_independent_segments_chained(capture, plain_ckpt, tm
             np.testing.assert_allclose(chained[name], world @ alone[name], atol=1e-9)
 
 
+def test_reset_overlap_fits_a_similarity_over_the_shared_frames(capture, plain_ckpt, tmp_path: Path):
+    """``reset_every=3, reset_overlap=2`` on 8 frames: segments [0 1 2], [1 2 | 3 4 5], [4 5 | 6 7]
+    (two frames re-read). Each new frame is its independent segment run moved by the Sim(3) that
+    the re-read frames give: depths x s, poses through (T, s)."""
+    from gcut3r.inference.segments import apply_chain, chain_segment
+
+    model = gcut3r.load_model(plain_ckpt)
+    opts = ReconstructOptions(size=224, progress=False, reset_every=3, reset_overlap=2)
+    s = Reconstructor(model, tmp_path / "chained", opts).run(FrameSource(capture["root"] / "images"))
+    assert s.segments == 3 and s.frames == 8 and s.reset_overlap == 2 and len(s.segment_scales) == 2
+    chained = {
+        f["name"]: np.array(f["c2w"]) for f in json.loads((tmp_path / "chained" / "cameras.json").read_text())["frames"]
+    }
+    depth = lambda out, j: np.load(out / "depth" / f"{j:04d}.npy")  # noqa: E731
+    for k, (read, start, seg) in enumerate(([1, 3, [1, 2, 3, 4, 5]], [4, 6, [4, 5, 6, 7]])):
+        folder = tmp_path / f"seg{read}" / "images"
+        folder.mkdir(parents=True)
+        for j in seg:
+            (folder / f"{j:04d}.png").write_bytes((capture["root"] / "images" / f"{j:04d}.png").read_bytes())
+        out = tmp_path / f"seg{read}" / "out"
+        Reconstructor(model, out, ReconstructOptions(size=224, progress=False)).run(FrameSource(folder))
+        alone = {f["name"]: np.array(f["c2w"]) for f in json.loads((out / "cameras.json").read_text())["frames"]}
+        shared = range(read, start)
+        T, sc = chain_segment(
+            [chained[f"{j:04d}"] for j in shared],
+            [alone[f"{j:04d}"] for j in shared],
+            [depth(tmp_path / "chained", j) for j in shared],
+            [depth(out, j) for j in shared],
+        )
+        assert sc == pytest.approx(s.segment_scales[k], rel=1e-12) and sc > 0
+        for j in seg[start - read :]:
+            name = f"{j:04d}"
+            np.testing.assert_allclose(depth(tmp_path / "chained", j), depth(out, j) * sc, rtol=1e-6)
+            np.testing.assert_allclose(chained[name], apply_chain(alone[name], T, sc), atol=1e-9)
+
+
 def test_chaining_ground_truth_poses_reproduces_them():
     """A perfect model on a long walk: each segment predicts poses relative to its first (shared)
     frame, in a frame of its own (an arbitrary rigid gauge); chaining through the shared frames
     gives back the walk (64 frames, resets every 8)."""
     from gcut3r.geometry.rotations import axis_angle_to_matrix_np
-    from gcut3r.inference.reconstruct import segment_world
+    from gcut3r.inference.segments import segment_world
 
     rng = np.random.default_rng(0)
     walk = [np.eye(4)]

@@ -5,6 +5,7 @@ through ``reconstruct --scene-format`` and ``gcut3r export-scene``."""
 from __future__ import annotations
 
 import json
+import os
 import struct
 
 import cv2
@@ -89,6 +90,54 @@ def test_points_project_to_their_pixels_in_colmaps_convention(scene, capture, tm
     v_c = fy * x[:, 1] / x[:, 2] + cy
     assert np.abs(u_c - (us.ravel() + 0.5)).max() < 1e-4
     assert np.abs(v_c - (vs.ravel() + 0.5)).max() < 1e-4
+
+
+def _pycolmap():
+    """COLMAP's own reader (the dev extra installs it; CI must have it)."""
+    try:
+        import pycolmap
+    except ImportError:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip("pycolmap is not installed (pip install -e '.[dev]')")
+    return pycolmap
+
+
+@pytest.mark.parametrize("kind", ["bin", "txt"])
+def test_colmap_reads_the_model_back(scene, capture, tmp_path, kind):
+    """pycolmap reads both models: the same cameras, poses, names, points and colours, and its
+    own projection puts ground-truth surface points on their pixels + 0.5."""
+    pycolmap = _pycolmap()
+    cams, points, colors = scene
+    (write_colmap_binary if kind == "bin" else write_colmap_text)(tmp_path, cams, points, colors)
+    rec = pycolmap.Reconstruction(str(tmp_path))
+    assert len(rec.images) == len(cams) and len(rec.points3D) == len(points)
+    by_name = {im.name: im for im in rec.images.values()}
+    assert sorted(by_name) == [c.file for c in cams]
+    for c in cams:
+        im = by_name[c.file]
+        cam = rec.cameras[im.camera_id]
+        assert cam.model_name == "PINHOLE" and (cam.width, cam.height) == (c.width, c.height)
+        np.testing.assert_allclose(
+            cam.calibration_matrix(), c.K + np.array([[0, 0, 0.5], [0, 0, 0.5], [0, 0, 0]]), atol=1e-9
+        )
+        w2c = np.vstack([im.cam_from_world().matrix(), [0, 0, 0, 1]])
+        np.testing.assert_allclose(np.linalg.inv(w2c), c.c2w, atol=1e-9)
+    got = sorted(rec.points3D.items())
+    np.testing.assert_allclose(np.stack([p.xyz for _, p in got]), points, rtol=1e-8, atol=1e-12)
+    np.testing.assert_array_equal(np.stack([p.color for _, p in got]), colors)
+    # COLMAP's projection of the first camera's surface points
+    clip, c = capture["clip"], cams[0]
+    depth = clip.depth[0].astype(np.float64)
+    vs, us = np.mgrid[0 : depth.shape[0] : 7, 0 : depth.shape[1] : 9]
+    z = depth[vs, us]
+    vs, us, z = vs[z > 0], us[z > 0], z[z > 0]
+    K = c.K
+    cam_pts = np.stack([(us - K[0, 2]) * z / K[0, 0], (vs - K[1, 2]) * z / K[1, 1], z], -1)
+    world = cam_pts @ c.c2w[:3, :3].T + c.c2w[:3, 3]
+    im = by_name[c.file]
+    uv = np.stack([im.project_point(x) for x in world])
+    assert np.abs(uv - np.stack([us + 0.5, vs + 0.5], -1)).max() < 1e-4
 
 
 def test_text_model_matches_the_binary_one(scene, tmp_path):
