@@ -178,9 +178,16 @@ def cap_indices(n: int, max_points: int) -> np.ndarray:
 
 def cloud_selection(points: np.ndarray, conf: np.ndarray, cfg: CloudFilter) -> tuple[np.ndarray, dict[str, int]]:
     """Indices (sorted) of the exported points of a whole cloud, and how many each stage removed
-    (``conf_percentile``, ``voxel``, ``max_points``). points (N, 3) metres, conf (N,)."""
-    idx = np.arange(len(points))
+    (``conf_percentile``, ``voxel``, ``max_points``). points (N, 3) metres, conf (N,).
+
+    Without the whole-cloud filters nothing of size N is allocated (the cloud of a long capture,
+    memory-mapped, can be far larger than memory): only the <= ``max_points`` indices."""
     removed: dict[str, int] = {}
+    if cfg.conf_percentile is None and cfg.voxel_size is None:
+        capped = cap_indices(len(points), cfg.max_points)
+        removed["max_points"] = len(points) - len(capped)
+        return capped, removed
+    idx = np.arange(len(points))
     if cfg.conf_percentile is not None:
         keep = percentile_keep(conf, cfg.conf_percentile)
         removed["conf_percentile"] = int((~keep).sum())

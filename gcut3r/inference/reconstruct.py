@@ -172,6 +172,24 @@ class StreamedFrame:
     c2w_prior: np.ndarray | None
 
 
+def read_records(path: Path, idx: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """The records ``idx`` (sorted, int) of the streamed point file ``path``, read ``chunk``
+    records at a time with plain reads (no mapping: the page cache of a huge file does not count
+    against the process). Returns (len(idx),) records of ``_POINT_RECORD``."""
+    out = np.empty(len(idx), _POINT_RECORD)
+    size = _POINT_RECORD.itemsize
+    n = path.stat().st_size // size
+    with open(path, "rb") as f:
+        for start in range(0, n, chunk):
+            lo, hi = np.searchsorted(idx, [start, start + chunk])
+            if lo == hi:
+                continue
+            f.seek(start * size)
+            block = np.fromfile(f, _POINT_RECORD, count=min(chunk, n - start))
+            out[lo:hi] = block[idx[lo:hi] - start]
+    return out
+
+
 #: Frames between two :func:`gcut3r.inference.heap.release_free_heap` calls while streaming.
 TRIM_EVERY = 64
 
@@ -530,13 +548,14 @@ class Reconstructor:
         (self.out / "cameras.partial.jsonl").unlink(missing_ok=True)
         data = np.empty(0, _POINT_RECORD)
         if summary.points_total:
-            # memory-mapped: the positions and confidences are read for the whole-cloud filters,
-            # the colours only of the exported records
+            # memory-mapped: the positions and confidences are read only for the whole-cloud
+            # filters; the exported records are then read in chunks (a long capture's file can be
+            # far larger than memory: only the selection is held)
             stored = np.memmap(points_path, dtype=_POINT_RECORD, mode="r")
-            idx, removed = cloud_selection(np.asarray(stored["xyz"]), np.asarray(stored["conf"]), self.filter)
-            summary.points_removed.update(removed)
-            data = np.array(stored[idx])
+            idx, removed = cloud_selection(stored["xyz"], stored["conf"], self.filter)
             del stored
+            summary.points_removed.update(removed)
+            data = read_records(points_path, idx)
         points, colors = np.asarray(data["xyz"], np.float64), np.asarray(data["rgb"], np.uint8)
         summary.points_exported = len(points)
         (self.out / "summary.json").write_text(json.dumps(asdict(summary), indent=1))

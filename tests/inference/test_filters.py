@@ -121,6 +121,24 @@ def test_cloud_selection_runs_percentile_then_voxel_then_cap():
     assert np.all(np.diff(idx) > 0) and conf[idx].min() >= np.median(conf) - 1e-12
 
 
+def test_cloud_selection_without_whole_cloud_filters_allocates_only_the_cap():
+    """A 50-million-point cloud (as a long capture's memory-mapped one; here a broadcast view of no
+    memory): the selection allocates the capped indices only, not an index per point."""
+    import tracemalloc
+
+    n = 50_000_000
+    pts = np.broadcast_to(np.zeros(3, np.float32), (n, 3))
+    conf = np.broadcast_to(np.float32(2.0), (n,))
+    tracemalloc.start()
+    idx, removed = cloud_selection(pts, conf, CloudFilter(max_points=1000))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert len(idx) == 1000 and idx[0] == 0 and idx[-1] == n - 1 and removed == {"max_points": n - 1000}
+    assert peak < 1_000_000, peak  # an index per point would be 400 MB
+    small, removed = cloud_selection(pts[:10], conf[:10], CloudFilter(max_points=1000))
+    assert small.tolist() == list(range(10)) and removed == {"max_points": 0}
+
+
 @pytest.mark.parametrize(
     "kw,text",
     [

@@ -409,3 +409,20 @@ def test_chaining_ground_truth_poses_reproduces_them():
         got[i] = world @ gauge @ np.linalg.inv(walk[start]) @ walk[i]
     for i in range(64):
         np.testing.assert_allclose(got[i], walk[i], atol=1e-9)
+
+
+def test_exported_records_are_read_in_chunks(tmp_path: Path):
+    """The end-of-run read of the selected records from the streamed point file: the same records
+    as indexing the whole file, across chunk boundaries, for empty, edge and random selections."""
+    from gcut3r.inference.reconstruct import _POINT_RECORD, read_records
+
+    rng = np.random.default_rng(0)
+    records = np.zeros(10_001, _POINT_RECORD)
+    records["xyz"] = rng.normal(size=(len(records), 3))
+    records["rgb"] = rng.integers(0, 256, size=(len(records), 3))
+    records["conf"] = rng.uniform(1, 3, size=len(records))
+    path = tmp_path / "points.bin"
+    records.tofile(path)
+    for idx in ([], [0, 999, 1000, 1001, 10_000], np.sort(rng.choice(len(records), 500, replace=False))):
+        idx = np.asarray(idx, np.int64)
+        assert np.array_equal(read_records(path, idx, chunk=1000), records[idx])
