@@ -37,6 +37,7 @@ model:
       warmup: 10
       weight_decay: 0.05
       guidance_lr_scale: 10.0      # guidance at 3e-3: zero-init taps grow within 200 steps (at 1x priors stay unused)
+      implementation: for-loop     # the kernel the documented demo numbers were trained with (auto: fused, faster)
     val_prior_sets: [none, K, P, D, KP, KD, PD, KPD]
     log_images_every_n_steps: 100
 data:

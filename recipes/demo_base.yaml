@@ -19,6 +19,7 @@ model:
       warmup: 100
       weight_decay: 0.05
       guidance_lr_scale: 1.0
+      implementation: for-loop     # the kernel the shipped base was trained with
 data:
   init_args:
     datasets:

@@ -15,6 +15,7 @@
 #   resume:             add --ckpt_path runs/gcut3r_512/checkpoints/last.ckpt (same max_steps: the
 #                       learning-rate schedule is defined by it)
 #   ablations:          add a second --config recipes/ablations/<axis>.yaml
+#   will it fit?        gcut3r plan --config recipes/gcut3r_512_all_priors.yaml --preset cut3r_512_dpt --device a100-80gb
 #
 # Data: the 12 datasets of the paper, 10k samples each per epoch, as gcut3r shards. Build them
 # once from the official preprocessing's output, e.g.
@@ -42,7 +43,9 @@ model:
       betas: [0.9, 0.95]           # choice: the official training's AdamW betas
       weight_decay: 0.05           # choice: official
       warmup: 0.05                 # choice: fraction of max_steps (official: 0.5 of 10 epochs)
+      implementation: auto         # speed only: fused AdamW where available (the same step)
     gradient_checkpointing: true   # speed/memory only: the same numbers
+    compile: false                 # speed only: torch.compile of the repeated blocks (docs/training.md)
     mode: batched                  # the official training forward
     val_prior_sets: [none, K, P, D, KP, KD, PD, KPD]
     log_images_every_n_steps: 500

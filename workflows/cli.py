@@ -2,6 +2,7 @@
 
 ``gcut3r demo``     the prior ablation in miniature: synthetic shards -> fit -> table (CPU, no download)
 ``gcut3r ablate``   a grid of training runs (axes of recipe overlays x seeds) -> table with 95 % intervals
+``gcut3r plan``     whether a recipe's training step fits a GPU (measured on the CPU) and what to change
 ``gcut3r shards convert | synthetic | info``   build and inspect shard directories (``datamodules/FORMAT.md``)
 
 and, from the library (:mod:`gcut3r.cli`):
@@ -53,7 +54,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def add_app_verbs(sub: argparse._SubParsersAction) -> None:
-    """``demo``, ``ablate`` and ``shards``."""
+    """``demo``, ``ablate``, ``plan`` and ``shards``."""
     demo = sub.add_parser(
         "demo",
         help="synthetic shards -> fine-tune G-CUT3R from the shipped tiny CUT3R -> table of the prior combinations (CPU, ~3 min)",
@@ -81,6 +82,9 @@ def add_app_verbs(sub: argparse._SubParsersAction) -> None:
     from workflows.ablate.cli import add_parser as add_ablate
 
     add_ablate(sub)
+    from workflows.plan.cli import add_parser as add_plan
+
+    add_plan(sub)
     sub.add_parser("shards", help="convert datasets / render synthetic scenes into shards: gcut3r shards --help")
 
 

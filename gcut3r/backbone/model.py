@@ -456,6 +456,15 @@ class CUT3R(nn.Module):
         self.state_update = mode
         return self
 
+    def compile_blocks(self, mode: str = "default", dynamic: bool | None = None) -> CUT3R:
+        """The compiled fast path: ``torch.compile`` of every repeated block in place (encoder,
+        decoder and head blocks, and the prior encoders of G-CUT3R); names and checkpoints are
+        unchanged (:mod:`gcut3r.backbone.compile`). Returns the model."""
+        from gcut3r.backbone.compile import compile_blocks
+
+        compile_blocks(self, mode, dynamic)
+        return self
+
     def step(self, view: Mapping[str, Any], state: RecurrentState | None = None) -> tuple[Output, RecurrentState]:
         """Process one view of a stream (official ``forward_recurrent`` semantics).
 

@@ -82,9 +82,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="also write the first N sequences of each benchmark as reconstruction folders (scenes/, one per "
         "prior combination, plus the ground truth) for gcut3r view",
     )
-    from gcut3r.inference.cli import add_recurrence_options
+    from gcut3r.inference.cli import add_compile_option, add_recurrence_options
 
     add_recurrence_options(p)
+    add_compile_option(p)
     p.add_argument("--seed", type=int, default=0, help="noise seed")
     p.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
     p.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"], help="autocast (official: none)")
@@ -142,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     device = "cuda" if args.device == "auto" and torch.cuda.is_available() else args.device
     device = "cpu" if device == "auto" else device
     model = load_model(args.ckpt, map_location=device).set_state_update(args.state_update)
+    if args.compile:
+        model.compile_blocks()
     modalities = model_modalities(model)
     names = list(modalities)
     sweeps = parse_sweeps(args.prior_noise, modalities)
@@ -193,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
         "reset_every": args.reset_every,
         "reset_overlap": args.reset_overlap,
         "state_update": args.state_update,
+        "compile": args.compile,
         **resolved.meta(),
     }
     write_reports(suite, records, out, notes, meta)

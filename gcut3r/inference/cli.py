@@ -20,7 +20,7 @@ RESERVED_OPTIONS = frozenset(
     | {"max-points", "device", "amp", "no-progress", "help", "h"}
     | {"conf-percentile", "edge-depth-jump", "edge-normal-deg", "voxel-size", "masks"}
     | {"view", "view-host", "view-port", "view-points", "scene-format", "reset-every", "check-priors"}
-    | {"state-update", "reset-overlap"}
+    | {"state-update", "reset-overlap", "compile"}
 )
 
 
@@ -49,6 +49,16 @@ def add_recurrence_options(p: argparse.ArgumentParser | argparse._ArgumentGroup)
         metavar="K",
         help="with --reset-every: frames consecutive segments share (1: rigid through one frame; "
         "K >= 2: Sim(3) fit over K frames, scale from their depths)",
+    )
+
+
+def add_compile_option(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--compile``, shared by ``reconstruct`` and ``eval``."""
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="torch.compile the repeated blocks (the first frames are slower while it compiles; "
+        "outputs within 1e-4; docs/performance.md)",
     )
 
 
@@ -128,6 +138,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="check the priors' conventions (c2w/w2c, OpenGL axes, mm/m, K size) on the first N frames; 0 = off",
     )
     add_recurrence_options(r)
+    add_compile_option(r)
     r.add_argument("--points-from", default="cross", choices=["cross", "depth"], help="point source (see docs)")
     r.add_argument("--depth-png-scale", type=float, default=1e-3, help="metres per unit of the output depth PNGs")
     r.add_argument("--max-points", type=int, default=2_000_000, help="cap of the exported point cloud (applied last)")
@@ -235,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
         if args.view_points < 1:
             raise InputError(f"--view-points must be >= 1, got {args.view_points}")
     model = load_model(args.ckpt).set_state_update(args.state_update)
+    if args.compile:
+        model.compile_blocks()
     check_model_priors(model, list(priors))
     options = ReconstructOptions(
         size=args.size,

@@ -62,6 +62,9 @@ class GCUT3RModule(pl.LightningModule):
         tbptt_grad_clip: Gradient-norm clip in TBPTT mode.
         log_images_every_n_steps: Log a depth / confidence panel of sample 0 every N steps (0 = off).
         seed: Seed of the prior draws and simulation noise (with the step and the rank).
+        compile: ``torch.compile`` the repeated blocks (:mod:`gcut3r.backbone.compile`): slower
+            first steps while it compiles (one graph per block type and shape class), then
+            faster ones; parameter names and checkpoints unchanged.
     """
 
     def __init__(
@@ -83,6 +86,7 @@ class GCUT3RModule(pl.LightningModule):
         tbptt_grad_clip: float = 1.0,
         log_images_every_n_steps: int = 0,
         seed: int = 0,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         # plain dicts come back from a checkpoint's hyper-parameters (load_from_checkpoint)
@@ -98,6 +102,8 @@ class GCUT3RModule(pl.LightningModule):
         counts = apply_freeze(self.model, freeze, freeze_regex or (), train_regex or ())
         if gradient_checkpointing:
             self.model.set_gradient_checkpointing()
+        if compile:
+            self.model.compile_blocks()
         self.criterion = CUT3RLoss(loss)
         self.optim_config = optim or OptimConfig()
         self.mode = mode

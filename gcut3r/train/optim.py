@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import nn
 
 from gcut3r.errors import ConfigError
+
+IMPLEMENTATIONS = ("auto", "fused", "foreach", "for-loop")
 
 
 @dataclass
@@ -25,6 +28,10 @@ class OptimConfig:
             prior encoders, fusion layers), peak and minimum alike; 1 = one rate for everything
             (the paper). Larger values let zero-initialised taps grow while the pretrained
             backbone moves slowly (the demo's short fine-tune).
+        implementation: How AdamW updates the parameters, all giving the same step up to
+            rounding: ``"fused"`` (one kernel over all tensors; CPU and CUDA), ``"foreach"``
+            (batched tensor ops), ``"for-loop"`` (one parameter at a time, the reference),
+            ``"auto"`` (fused where this torch and device have it, else foreach).
     """
 
     lr: float = 1e-5
@@ -33,10 +40,15 @@ class OptimConfig:
     weight_decay: float = 0.05
     warmup: float = 0.05
     guidance_lr_scale: float = 1.0
+    implementation: Literal["auto", "fused", "foreach", "for-loop"] = "auto"
 
     def __post_init__(self) -> None:
         if not self.guidance_lr_scale > 0:
             raise ConfigError(f"optim.guidance_lr_scale must be > 0, got {self.guidance_lr_scale}")
+        if self.implementation not in IMPLEMENTATIONS:
+            raise ConfigError(
+                f"optim.implementation must be one of {', '.join(IMPLEMENTATIONS)}, got {self.implementation!r}"
+            )
 
 
 def param_groups(
@@ -74,13 +86,36 @@ def warmup_cosine(step: int, total: int, warmup: int, lr: float, min_lr: float) 
     return (min_lr + (lr - min_lr) * 0.5 * (1 + math.cos(math.pi * progress))) / lr
 
 
+def adamw_kernel(implementation: str, groups: list[dict]) -> dict[str, bool]:
+    """The ``fused`` / ``foreach`` arguments of ``torch.optim.AdamW`` for an ``implementation``
+    of :class:`OptimConfig` and the parameters of ``groups`` (their device and dtype decide what
+    "auto" can use: fused needs floating-point parameters on CPU or CUDA, all on one device type)."""
+    params = [p for g in groups for p in g["params"]]
+    devices = {p.device.type for p in params}
+    fusable = (
+        bool(params) and devices <= {"cpu", "cuda"} and len(devices) == 1 and all(p.is_floating_point() for p in params)
+    )
+    if implementation == "fused":
+        if not fusable:
+            raise ConfigError(
+                f"optim.implementation=fused needs floating-point parameters on one CPU or CUDA device, "
+                f"got {sorted(devices)}; use auto or foreach"
+            )
+        return {"fused": True}
+    if implementation == "foreach":
+        return {"foreach": True}
+    if implementation == "for-loop":
+        return {"foreach": False}
+    return {"fused": True} if fusable else {"foreach": True}
+
+
 def build_optimizer(
     model: nn.Module, cfg: OptimConfig, total_steps: int
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
     groups = param_groups(model, cfg.weight_decay, cfg.lr, cfg.guidance_lr_scale)
     if not any(g["params"] for g in groups):
         raise ConfigError("no trainable parameters: the freeze policy froze everything")
-    opt = torch.optim.AdamW(groups, lr=cfg.lr, betas=cfg.betas)
+    opt = torch.optim.AdamW(groups, lr=cfg.lr, betas=cfg.betas, **adamw_kernel(cfg.implementation, groups))
     warmup = int(cfg.warmup) if cfg.warmup >= 1 else round(cfg.warmup * total_steps)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total_steps, warmup, cfg.lr, cfg.min_lr))
     return opt, sched

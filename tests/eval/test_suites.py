@@ -330,10 +330,15 @@ def test_reset_overlap_in_the_model_predictor(fake_data, tiny_guided):
         np.testing.assert_allclose(got["c2w"], apply_chain(ref["c2w"], T, s), atol=1e-9)
 
 
-def test_cli_state_update_and_reset_every_are_recorded(fake_data, tiny_guided, tmp_path):
+def test_cli_state_update_and_reset_every_are_recorded(fake_data, tiny_guided, tmp_path, monkeypatch):
+    from gcut3r.backbone.model import CUT3R
+
+    compiled = []  # --compile asks the model for its compiled blocks (not compiled here: slow on the CPU)
+    monkeypatch.setattr(CUT3R, "compile_blocks", lambda self, *a, **k: compiled.append(type(self).__name__) or self)
     out = tmp_path / "ttt"
     args = ["relpose", "--data", fake_data, "--ckpt", tiny_guided, "--priors", "none", "--size", "224"]
     args += ["--datasets", "tum", "--out", out, "--device", "cpu", "--state-update", "ttt3r", "--reset-every", "3"]
-    assert _eval(*args) == 0
+    assert _eval(*args, "--compile") == 0
     meta = json.loads((out / "relpose.json").read_text())["meta"]
     assert meta["state_update"] == "ttt3r" and meta["reset_every"] == 3 and meta["reset_overlap"] == 1
+    assert meta["compile"] is True and compiled == ["GCUT3R"]

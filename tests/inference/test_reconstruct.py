@@ -426,3 +426,14 @@ def test_exported_records_are_read_in_chunks(tmp_path: Path):
     for idx in ([], [0, 999, 1000, 1001, 10_000], np.sort(rng.choice(len(records), 500, replace=False))):
         idx = np.asarray(idx, np.int64)
         assert np.array_equal(read_records(path, idx, chunk=1000), records[idx])
+
+
+def test_compile_flag_compiles_the_model(capture, plain_ckpt, tmp_path: Path, monkeypatch):
+    """``reconstruct --compile`` hands the model to ``compile_blocks`` before streaming (recorded
+    here, not compiled: that takes minutes on the CPU; tests/backbone/test_compile.py compiles)."""
+    from gcut3r.backbone.model import CUT3R
+
+    compiled = []
+    monkeypatch.setattr(CUT3R, "compile_blocks", lambda self, *a, **k: compiled.append(type(self).__name__) or self)
+    assert _run(capture["root"] / "images", "--ckpt", plain_ckpt, "--out", tmp_path / "out", "--compile") == 0
+    assert compiled == ["CUT3R"] and (tmp_path / "out" / "cameras.json").is_file()

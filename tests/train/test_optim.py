@@ -64,3 +64,34 @@ def test_guidance_lr_scale_gives_the_guidance_its_own_rate():
     assert sorted({round(g["lr"], 9) for g in opt.param_groups}) == [1e-5, 3e-4]  # min_lr scaled too
     with pytest.raises(ConfigError, match="guidance_lr_scale must be > 0"):
         OptimConfig(guidance_lr_scale=0)
+
+
+@pytest.mark.parametrize("implementation", ["fused", "foreach", "auto"])
+def test_adamw_kernels_take_the_reference_step(implementation):
+    """Three AdamW steps with the same gradients: every kernel ends where the one-parameter-at-a-time
+    reference does (float32 rounding only), and "auto" picks fused for CPU float32 parameters."""
+    import torch
+
+    from gcut3r.errors import ConfigError
+
+    torch.manual_seed(0)
+    ref, other = guided_tiny(), guided_tiny()
+    other.load_state_dict(ref.state_dict())
+    start = {n: p.detach().clone() for n, p in ref.named_parameters()}
+    grads = {n: torch.randn_like(p) for n, p in ref.named_parameters()}
+    opts = []
+    for model, impl in ((ref, "for-loop"), (other, implementation)):
+        opt, _ = build_optimizer(model, OptimConfig(lr=1e-3, warmup=1, implementation=impl), 10)
+        for _ in range(3):
+            for n, p in model.named_parameters():
+                p.grad = grads[n].clone()
+            opt.step()
+        opts.append(opt)
+    expected = {"fused": (True, None), "foreach": (None, True), "auto": (True, None)}[implementation]
+    assert (opts[1].defaults["fused"], opts[1].defaults["foreach"]) == expected
+    assert opts[0].defaults["foreach"] is False
+    for (n, a), b in zip(ref.named_parameters(), other.parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-7, msg=n)
+        assert float((a.detach() - start[n]).abs().max()) > 1e-4, n  # lr 1e-3, 3 steps: every tensor moved
+    with pytest.raises(ConfigError, match=r"optim\.implementation must be one of"):
+        OptimConfig(implementation="apex")
