@@ -86,6 +86,11 @@ def main() -> None:
     with torch.inference_mode():
         ref = eager.forward_sequence(views, mode="batched")
     diff = max(float((a[k] - b[k]).abs().max()) for a, b in zip(ref, got, strict=True) for k in a)
+    rel = max(
+        float((a[k] - b[k]).abs().max() / a[k].abs().max().clamp_min(1e-12))
+        for a, b in zip(ref, got, strict=True)
+        for k in a
+    )
     te, tc = _alternate(_forward, eager, fast, views, args.repeats)
     e, c = statistics.median(te) / args.views, statistics.median(tc) / args.views
     saved = e - c
@@ -96,6 +101,7 @@ def main() -> None:
         first_call_s=first,
         pays_off_after_frames=(first - c * args.views) / saved if saved > 0 else None,
         max_abs_diff=diff,
+        max_rel_diff=rel,
     )
 
     if not args.skip_train:
@@ -138,7 +144,8 @@ def main() -> None:
     pays = f["pays_off_after_frames"]
     print(
         f"| forward (s/frame) | {f['eager_s_per_frame']:.3f} | {f['compiled_s_per_frame']:.3f} | {f['ratio']:.2f} "
-        f"| {f['first_call_s']:.1f} s | max diff {f['max_abs_diff']:.1e}; "
+        f"| {f['first_call_s']:.1f} s | max diff {f['max_abs_diff']:.1e} (relative to the output's largest value "
+        f"{f['max_rel_diff']:.1e}); "
         + (f"pays off after {pays:.0f} frames |" if pays is not None else "never pays off |")
     )
     if "train step" in rows:
