@@ -22,7 +22,6 @@ Python does not allocate, e.g. torch's CPU tensors, is seen in RSS only).
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import platform
 import resource
@@ -74,11 +73,11 @@ def _child(preset: str, frames: int, amp: str, threads: int, trace: bool = False
         during: list[float] = []
         snapshots: list[tracemalloc.Snapshot] = []
 
-        libc = ctypes.CDLL("libc.so.6") if trim else None
+        from gcut3r.inference.heap import release_free_heap
 
         def probe(i: int) -> None:
-            if libc is not None:
-                libc.malloc_trim(0)
+            if trim:
+                release_free_heap()
             rss = _current_rss_mb()
             if i == 0:
                 first.append(rss)

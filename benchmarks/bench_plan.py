@@ -72,7 +72,7 @@ def _child(preset: str, views: int, size: tuple[int, int], threads: int) -> dict
     for p in module.model.parameters():
         if p.requires_grad:
             p.grad = torch.zeros_like(p)
-    libc = ctypes.CDLL("libc.so.6")
+    from gcut3r.inference.heap import release_free_heap
 
     def step() -> float:
         t0 = time.perf_counter()
@@ -82,7 +82,7 @@ def _child(preset: str, views: int, size: tuple[int, int], threads: int) -> dict
         return time.perf_counter() - t0
 
     step()  # warm-up: the first step's one-off allocations (thread pools, kernel caches) are not the step's
-    libc.malloc_trim(0)
+    release_free_heap()
     base = _rss()
     peak = [base]
     done = threading.Event()
@@ -97,7 +97,7 @@ def _child(preset: str, views: int, size: tuple[int, int], threads: int) -> dict
     seconds = step()
     done.set()
     thread.join()
-    libc.malloc_trim(0)
+    release_free_heap()
     tracked = measure_step(module, batch, "32-true")
     return {"resident": peak[0] - base, "tracked": tracked, "step_seconds": seconds}
 

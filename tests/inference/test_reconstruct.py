@@ -310,6 +310,21 @@ def test_a_failure_keeps_what_the_frames_gave(capture, plain_ckpt, tmp_path: Pat
     assert s.points_exported == 0 and (tmp_path / "empty" / "points.ply").is_file()
 
 
+def _poses(out: Path) -> dict[str, np.ndarray]:
+    """{frame name: (4, 4) c2w} of a reconstruction folder's cameras.json."""
+    return {f["name"]: np.array(f["c2w"]) for f in json.loads((out / "cameras.json").read_text())["frames"]}
+
+
+def _run_alone(model, capture, frames: list[int], root: Path) -> Path:
+    """Reconstruct only ``frames`` of the capture (a fresh state on the first), into root/out."""
+    folder = root / "images"
+    folder.mkdir(parents=True)
+    for j in frames:
+        (folder / f"{j:04d}.png").write_bytes((capture["root"] / "images" / f"{j:04d}.png").read_bytes())
+    Reconstructor(model, root / "out", ReconstructOptions(size=224, progress=False)).run(FrameSource(folder))
+    return root / "out"
+
+
 def test_reset_every_equals_independent_segments_chained(capture, plain_ckpt, tmp_path: Path):
     """``reset_every=3`` on 8 frames: segments [0 1 2], [2 3 4 5], [5 6 7] (the shared frame fed
     again first). Each frame's camera-frame outputs equal an independent run on its segment bit for
@@ -320,17 +335,10 @@ def test_reset_every_equals_independent_segments_chained(capture, plain_ckpt, tm
     opts = ReconstructOptions(size=224, progress=False, reset_every=3)
     s = Reconstructor(model, tmp_path / "chained", opts).run(FrameSource(capture["root"] / "images"))
     assert s.segments == 3 and s.frames == 8 and s.reset_every == 3
-    chained = {
-        f["name"]: np.array(f["c2w"]) for f in json.loads((tmp_path / "chained" / "cameras.json").read_text())["frames"]
-    }
+    chained = _poses(tmp_path / "chained")
     for seg in ([0, 1, 2], [2, 3, 4, 5], [5, 6, 7]):
-        folder = tmp_path / f"seg{seg[0]}" / "images"
-        folder.mkdir(parents=True)
-        for j in seg:
-            (folder / f"{j:04d}.png").write_bytes((capture["root"] / "images" / f"{j:04d}.png").read_bytes())
-        out = tmp_path / f"seg{seg[0]}" / "out"
-        Reconstructor(model, out, ReconstructOptions(size=224, progress=False)).run(FrameSource(folder))
-        alone = {f["name"]: np.array(f["c2w"]) for f in json.loads((out / "cameras.json").read_text())["frames"]}
+        out = _run_alone(model, capture, seg, tmp_path / f"seg{seg[0]}")
+        alone = _poses(out)
         shared = f"{seg[0]:04d}"
         world = segment_world(chained[shared], alone[shared]) if seg[0] else np.eye(4)
         for j in seg[1:] if seg[0] else seg:
@@ -351,18 +359,11 @@ def test_reset_overlap_fits_a_similarity_over_the_shared_frames(capture, plain_c
     opts = ReconstructOptions(size=224, progress=False, reset_every=3, reset_overlap=2)
     s = Reconstructor(model, tmp_path / "chained", opts).run(FrameSource(capture["root"] / "images"))
     assert s.segments == 3 and s.frames == 8 and s.reset_overlap == 2 and len(s.segment_scales) == 2
-    chained = {
-        f["name"]: np.array(f["c2w"]) for f in json.loads((tmp_path / "chained" / "cameras.json").read_text())["frames"]
-    }
+    chained = _poses(tmp_path / "chained")
     depth = lambda out, j: np.load(out / "depth" / f"{j:04d}.npy")  # noqa: E731
     for k, (read, start, seg) in enumerate(([1, 3, [1, 2, 3, 4, 5]], [4, 6, [4, 5, 6, 7]])):
-        folder = tmp_path / f"seg{read}" / "images"
-        folder.mkdir(parents=True)
-        for j in seg:
-            (folder / f"{j:04d}.png").write_bytes((capture["root"] / "images" / f"{j:04d}.png").read_bytes())
-        out = tmp_path / f"seg{read}" / "out"
-        Reconstructor(model, out, ReconstructOptions(size=224, progress=False)).run(FrameSource(folder))
-        alone = {f["name"]: np.array(f["c2w"]) for f in json.loads((out / "cameras.json").read_text())["frames"]}
+        out = _run_alone(model, capture, seg, tmp_path / f"seg{read}")
+        alone = _poses(out)
         shared = range(read, start)
         T, sc = chain_segment(
             [chained[f"{j:04d}"] for j in shared],

@@ -4,6 +4,7 @@ whether one training step of a recipe fits a GPU, and what to change if it does 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -60,7 +61,6 @@ def run(args: argparse.Namespace) -> int:
         read_recipe,
         resolve_setup,
         static_bytes,
-        with_checkpointing,
     )
 
     capacity = device_bytes(args.device)
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     alt = None
     if not setup.checkpointing and not args.quick:
         say("and with gradient checkpointing")
-        alt_setup = with_checkpointing(setup)
+        alt_setup = dataclasses.replace(setup, checkpointing=True)
         alt = fit_activations(build_module(alt_setup), alt_setup, say)
     plan = make_plan(setup, capacity, static, fit, alt)
     s = plan.setup

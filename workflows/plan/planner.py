@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -378,7 +378,3 @@ def make_plan(
                 f"model.init_args.tbptt_chunk: {chunk} (back-propagate {chunk} views at a time; state detached between)"
             )
     return plan
-
-
-def with_checkpointing(setup: Setup) -> Setup:
-    return replace(setup, checkpointing=True)
