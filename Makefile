@@ -42,4 +42,5 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_train.py --preset cut3r_tiny_dpt --size 64x96 --views 4 --batch 4 --freeze none --threads 1 2 --head-batch 1 64 --variants KPD --json benchmarks/results/bench_train_tiny.json
 	$(BIN)/python benchmarks/bench_memory.py --presets cut3r_tiny_dpt --threads 1
 	$(BIN)/python benchmarks/bench_memory.py --presets cut3r_224_linear --threads 2 --amp bf16 --json benchmarks/results/bench_memory_224.json
+	$(BIN)/python benchmarks/bench_ddp.py
 	$(BIN)/python benchmarks/bench_loader.py

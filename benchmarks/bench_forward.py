@@ -18,6 +18,13 @@ share ``guidance / (total - guidance)`` is the overhead measured in one run, imm
 machine's state changing between runs; the only guided work outside it is the addition of the
 residuals to the image tokens (B x N x D adds per tap).
 
+With ``--official PATH`` (a local checkout of the official CUT3R code) the script instead times
+gcut3r against it, one implementation per process, alternated over ``--rounds`` rounds, on the
+same weights and inputs, and reports the ratios and how far the outputs agree
+(``benchmarks/side_by_side.py`` has the protocol); without a checkout it says so and exits 0::
+
+    python benchmarks/bench_forward.py --official ~/src/CUT3R --presets cut3r_224_linear --threads 1
+
 For each preset and thread count the precisions are timed in alternation (after one warm-up
 each), so their ratio comes from one run on the same machine state; the per-frame time is the
 median over ``--repeats`` sequences divided by the number of views.
@@ -29,6 +36,7 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -37,6 +45,9 @@ import torch
 import gcut3r
 from gcut3r.synthetic_views import synthetic_views
 from modalities import PAPER
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from side_by_side import official_available, print_side_by_side, side_by_side
 
 DEFAULT_SIZE = {"cut3r_224_linear": (224, 224), "cut3r_512_dpt": (384, 512)}
 
@@ -210,8 +221,15 @@ def main() -> None:
         choices=["cut3r", "none", "K", "P", "D", "KP", "KD", "PD", "KPD"],
         help="time G-CUT3R with these priors against the first entry (use 'cut3r' first for the overhead)",
     )
+    parser.add_argument(
+        "--official", type=Path, default=None, help="official CUT3R checkout: time gcut3r against it, side by side"
+    )
+    parser.add_argument("--rounds", type=int, default=3, help="side by side: processes per implementation")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/bench_forward.json"))
     args = parser.parse_args()
+    if args.official is not None:
+        _side_by_side(args)
+        return
 
     rows = []
     for preset in args.presets:
@@ -243,10 +261,27 @@ def main() -> None:
     _write(args, rows)
 
 
+def _side_by_side(args: argparse.Namespace) -> None:
+    why = official_available(args.official)
+    if why is not None:
+        print(f"side-by-side skipped: {why}")
+        return
+    if args.mode != "batched" or args.precision != ["fp32"] or args.priors:
+        raise SystemExit("--official times the official forward: use --mode batched, --precision fp32, no --priors")
+    rows = []
+    for preset in args.presets:
+        size = tuple(int(s) for s in args.size.split("x")) if args.size else DEFAULT_SIZE[preset]
+        for threads in args.threads:
+            r = side_by_side("forward", args.official, preset, size, args.views, 1, threads, args.rounds, args.repeats)
+            print_side_by_side(r)
+            rows.append(r)
+    _write(args, rows)
+
+
 def _write(args: argparse.Namespace, rows: list[dict]) -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {"torch": torch.__version__, "machine": platform.machine(), "argv": vars(args) | {"json": str(args.json)}}
-    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1, default=str))
     print(f"\nwrote {args.json}")
 
 

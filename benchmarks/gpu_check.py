@@ -7,6 +7,14 @@
    ``model.step`` as ``gcut3r reconstruct`` runs it): plain CUT3R, G-CUT3R without priors and with
    all three priors, timed in alternation -> frames/s and the ratio to CUT3R.
 
+3. The memory planner against the CUDA allocator: ``gcut3r plan``'s activation model, measured
+   on the CPU from B = 1 steps with 2 and 4 views, predicts the activation peak of a real CUDA
+   training step (G-CUT3R with the paper's guidance and every prior, 224 linear preset at
+   224 x 224, fp32, encoder frozen) at a larger batch and view count; measured as
+   ``torch.cuda.max_memory_allocated()`` during forward + loss + backward minus what was allocated
+   before it (weights and pre-allocated gradients, which the plan counts separately). Reported with
+   the ratio predicted / measured; the plan's aim is within 15 %.
+
 Writes ``benchmarks/results/gpu_check.json``.
 """
 
@@ -115,6 +123,56 @@ def throughput(device: str, frames: int, repeats: int) -> list[dict]:
     return rows
 
 
+def step_peak_cuda(module: torch.nn.Module, batch: list[dict], device: str) -> int:
+    """Bytes the CUDA allocator held at its peak during one training step of ``module`` on
+    ``batch`` (forward, loss, backward) beyond what it held before the step."""
+    module = module.to(device)
+    batch = [_to(v, device) for v in batch]
+    for p in module.model.parameters():  # gradients exist before the step, as in the plan
+        if p.requires_grad and p.grad is None:
+            p.grad = torch.zeros_like(p)
+    torch.cuda.synchronize()
+    torch.cuda.reset_peak_memory_stats(device)
+    before = torch.cuda.memory_allocated(device)
+    preds = module.model.forward_sequence(batch, mode=module.mode)
+    loss, _ = module.criterion(batch, preds)
+    loss.backward()
+    del preds, loss
+    torch.cuda.synchronize()
+    return torch.cuda.max_memory_allocated(device) - before
+
+
+def planner(device: str, batch: int = 2, views: int = 6, preset: str = "cut3r_224_linear") -> dict:
+    from workflows.plan.planner import Setup, build_module, fit_activations, synthetic_batch
+
+    official = preset != "cut3r_tiny_dpt"
+    size = (224, 224) if preset == "cut3r_224_linear" else (384, 512) if official else (64, 96)
+    guidance = {"modalities": list(PAPER)}
+    if not official:  # the tiny backbone has 3 decoder blocks: a guidance that fits it
+        guidance.update(num_heads=2, encoder_depth=3, taps=[0, 1, 2, 3])
+    setup = Setup(
+        preset=preset,
+        guidance=guidance,
+        freeze="encoder",
+        checkpointing=False,
+        views=views,
+        batch=batch,
+        size=size,
+        precision="32-true",
+        world_size=1,
+    )
+    module = build_module(setup)
+    fit = fit_activations(module, setup)  # on the CPU, as gcut3r plan measures
+    predicted = fit.bytes(batch, views)
+    measured = step_peak_cuda(module, synthetic_batch(module, batch, views, size), device)
+    ratio = predicted / measured
+    print(
+        f"planner {preset} {size[0]}x{size[1]} B={batch} V={views} fp32: predicted {predicted / 2**20:.0f} MiB, "
+        f"CUDA peak {measured / 2**20:.0f} MiB, predicted / measured {ratio:.3f} [{'ok' if abs(ratio - 1) <= 0.15 else 'off'}]"
+    )
+    return dict(preset=preset, batch=batch, views=views, predicted=predicted, measured=measured, ratio=ratio)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--frames", type=int, default=32)
@@ -127,6 +185,7 @@ def main() -> None:
     print(f"device: {name}, torch {torch.__version__}")
     result = {"device": name, "torch": torch.__version__, "parity": parity("cuda")}
     result["throughput"] = throughput("cuda", args.frames, args.repeats)
+    result["planner"] = planner("cuda")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1))
     print(f"wrote {args.json}")

@@ -42,3 +42,51 @@ def test_bench_plan_tiny(tmp_path: Path) -> None:
     (row,) = json.loads(out.read_text())["rows"]
     assert row["views"] == 3 and row["tracked"] > 0 and row["resident"] > 0
     assert abs(row["predicted"] - row["tracked"]) <= 0.15 * row["tracked"]
+
+
+def test_side_by_side_without_an_official_checkout_skips(tmp_path: Path) -> None:
+    for script in ("benchmarks/bench_forward.py", "benchmarks/bench_train.py"):
+        done = _run(script, "--official", str(tmp_path / "no-checkout"))
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "side-by-side skipped" in done.stdout and "src/dust3r/model.py" in done.stdout
+    done = _run("benchmarks/bench_train.py", "--official", str(tmp_path), "--bf16")
+    assert "side-by-side skipped" in done.stdout  # no checkout: skipped before the options are checked
+    (tmp_path / "src" / "dust3r").mkdir(parents=True)
+    (tmp_path / "src" / "dust3r" / "model.py").write_text("")
+    done = _run("benchmarks/bench_train.py", "--official", str(tmp_path), "--bf16")
+    assert done.returncode != 0 and "--official times the official fp32 CPU step" in done.stderr
+
+
+def test_bench_train_peaks_each_variant_alone(tmp_path: Path) -> None:
+    out = tmp_path / "train.json"
+    args = ["--preset", "cut3r_tiny_dpt", "--size", "32x48", "--views", "2", "--repeats", "1", "--threads", "1"]
+    done = _run("benchmarks/bench_train.py", *args, "--json", str(out))
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = {r["variant"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"cut3r", "KPD"} and rows["KPD"]["trainable"] > rows["cut3r"]["trainable"]
+    assert all(r["peak_rss_mb"] > 100 and r["s_per_step"] > 0 for r in rows.values())
+
+
+def test_bench_ddp_tiny(tmp_path: Path) -> None:
+    out = tmp_path / "ddp.json"
+    done = _run(
+        "benchmarks/bench_ddp.py", "--size", "32x48", "--views", "2", "--batch", "1", "--steps", "2",
+        "--json", str(out),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(out.read_text())
+    assert result["unused"] == [] and len(result["times"]["True"]) == len(result["times"]["False"]) == 2
+    assert "| True / False |" in done.stdout
+
+
+def test_gpu_check_planner_section_on_the_cpu(monkeypatch) -> None:
+    """The GPU check's planner comparison, with the CUDA peak replaced by the CPU live-tensor
+    measurement of the same step (no GPU here): the B = 1 fit predicts B = 2, V = 5."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import gpu_check
+
+    from workflows.plan.planner import measure_step
+
+    monkeypatch.setattr(gpu_check, "step_peak_cuda", lambda module, batch, device: measure_step(module, batch, "32"))
+    row = gpu_check.planner("cpu", batch=2, views=5, preset="cut3r_tiny_dpt")
+    assert row["measured"] > 0 and abs(row["ratio"] - 1) <= 0.15

@@ -102,6 +102,25 @@ def test_plan_on_the_demo_recipe(tmp_path, capsys):
     assert json.loads(out.read_text())["static"]["ddp_buckets"] == 4 * trainable
 
 
+def test_plan_with_plugin_modalities(tmp_path):
+    """A recipe overlay that guides with the example plugin packages (``tests/plugins``): the plan
+    builds their encoders and measures a step with their priors, through the same code path."""
+    overlay = tmp_path / "plugins.yaml"
+    overlay.write_text("model:\n  init_args:\n    guidance:\n      modalities: [intrinsics, gravity, lidar]\n")
+    base, plugged = tmp_path / "base.json", tmp_path / "plugged.json"
+    only_k = tmp_path / "k.yaml"
+    only_k.write_text("model:\n  init_args:\n    guidance:\n      modalities: [intrinsics]\n")
+    assert main(["plan", "--config", "recipes/demo.yaml", "--config", str(only_k), "--quick", "--json", str(base)]) == 0
+    args = ["plan", "--config", "recipes/demo.yaml", "--config", str(overlay), "--quick", "--json", str(plugged)]
+    assert main(args) == 0
+    a, b = json.loads(base.read_text()), json.loads(plugged.read_text())
+    assert b["setup"]["guidance"]["modalities"] == ["intrinsics", "gravity", "lidar"]
+    module = build_module(Setup(**{**b["setup"], "size": tuple(b["setup"]["size"])}))
+    assert sorted(module.model.guidance.modalities) == ["gravity", "intrinsics", "lidar"]
+    assert b["static"]["parameters"] > a["static"]["parameters"]  # two more prior encoders
+    assert b["fit"]["measured"]["B1_V2"] > a["fit"]["measured"]["B1_V2"]  # and their activations
+
+
 def test_plan_errors_are_one_line(capsys):
     assert main(["plan", "--config", "recipes/missing.yaml"]) == 2
     assert "no such recipe file" in capsys.readouterr().err
