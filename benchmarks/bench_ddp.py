@@ -42,18 +42,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def _model(preset: str) -> torch.nn.Module:
+    from bench_common import guidance_for
+
     import gcut3r
-    from modalities import PAPER
 
     torch.manual_seed(0)
-    config = gcut3r.create_model(preset).config
-    paper = config.dec_depth >= 4
-    guidance = (
-        gcut3r.GuidanceConfig(PAPER)
-        if paper
-        else gcut3r.GuidanceConfig(PAPER, num_heads=2, encoder_depth=3, taps=(0, 1, 2, 3))
-    )
-    return gcut3r.GCUT3R(config, guidance)
+    config = gcut3r.get_preset(preset)
+    return gcut3r.GCUT3R(config, guidance_for(config))
 
 
 def _never_used(model: torch.nn.Module, views: list, loss_fn: torch.nn.Module) -> dict[str, torch.nn.Parameter]:

@@ -44,9 +44,9 @@ import torch
 
 import gcut3r
 from gcut3r.synthetic_views import synthetic_views
-from modalities import PAPER
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import guidance_for
 from side_by_side import official_available, print_side_by_side, side_by_side
 
 DEFAULT_SIZE = {"cut3r_224_linear": (224, 224), "cut3r_512_dpt": (384, 512)}
@@ -141,13 +141,7 @@ def _prior_views(views: list, variant: str) -> list:
 def bench_priors(preset: str, size: tuple[int, int], args: argparse.Namespace) -> list[dict]:
     torch.manual_seed(0)
     plain = gcut3r.create_model(preset).eval()
-    paper = plain.config.dec_depth >= 4  # official presets: the paper's guidance; tiny: a tiny one
-    guidance = (
-        gcut3r.GuidanceConfig(PAPER)
-        if paper
-        else gcut3r.GuidanceConfig(PAPER, num_heads=2, encoder_depth=3, taps=(0, 1, 2, 3))
-    )
-    guided = gcut3r.GCUT3R(plain.config, guidance).eval()
+    guided = gcut3r.GCUT3R(plain.config, guidance_for(plain.config)).eval()
     guided.load_state_dict(plain.state_dict(), strict=False)
     seq = synthetic_views(args.views, height=size[0], width=size[1])
     variants = {v: (plain if v == "cut3r" else guided, _prior_views(seq, v)) for v in args.priors}

@@ -55,9 +55,9 @@ from datamodules.views import make_views
 from gcut3r.train.freeze import apply_freeze
 from gcut3r.train.loss import CUT3RLoss
 from gcut3r.train.priors import PriorSampler, PriorSampling
-from modalities import PAPER
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import guidance_for
 from side_by_side import official_available, print_side_by_side, side_by_side
 
 
@@ -130,15 +130,9 @@ def main() -> None:
     batch = _batch(args.views, h, w, args.batch)
     torch.manual_seed(0)
     plain = gcut3r.create_model(args.preset)
-    paper = plain.config.dec_depth >= 4
-    guidance = (
-        gcut3r.GuidanceConfig(PAPER)
-        if paper
-        else gcut3r.GuidanceConfig(PAPER, num_heads=2, encoder_depth=3, taps=(0, 1, 2, 3))
-    )
     guided = None
     if set(args.variants) - {"cut3r"}:  # only the models the variants need
-        guided = gcut3r.GCUT3R(plain.config, guidance)
+        guided = gcut3r.GCUT3R(plain.config, guidance_for(plain.config))
         guided.load_state_dict(plain.state_dict(), strict=False)
         guided = guided.to(device)
     plain = plain.to(device) if "cut3r" in args.variants else None

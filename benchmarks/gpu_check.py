@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from bench_common import guidance_for
 from bench_forward import _prior_views  # the same synthetic priors as the CPU overhead benchmark
 
 import gcut3r
@@ -145,14 +146,10 @@ def step_peak_cuda(module: torch.nn.Module, batch: list[dict], device: str) -> i
 def planner(device: str, batch: int = 2, views: int = 6, preset: str = "cut3r_224_linear") -> dict:
     from workflows.plan.planner import Setup, build_module, fit_activations, synthetic_batch
 
-    official = preset != "cut3r_tiny_dpt"
-    size = (224, 224) if preset == "cut3r_224_linear" else (384, 512) if official else (64, 96)
-    guidance = {"modalities": list(PAPER)}
-    if not official:  # the tiny backbone has 3 decoder blocks: a guidance that fits it
-        guidance.update(num_heads=2, encoder_depth=3, taps=[0, 1, 2, 3])
+    size = {"cut3r_224_linear": (224, 224), "cut3r_tiny_dpt": (64, 96)}.get(preset, (384, 512))
     setup = Setup(
         preset=preset,
-        guidance=guidance,
+        guidance=guidance_for(gcut3r.get_preset(preset)).to_dict(),
         freeze="encoder",
         checkpointing=False,
         views=views,

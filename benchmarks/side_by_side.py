@@ -11,7 +11,7 @@ Protocol:
 * The parent process creates the preset with ``torch.manual_seed(0)`` and saves its state dict
   and the inputs (synthetic views; for training, a synthetic scene batch with exact ground truth)
   to a temporary folder. Both sides load these same weights and inputs (the state-dict names are
-  the official ones), so the outputs of the first timed run are compared too.
+  the official ones), so the outputs of the first round's warm-up calls are compared too.
 * Each round starts one fresh process per implementation (the order alternates between rounds),
   which runs one warm-up call and ``--repeats`` timed calls with ``torch.set_num_threads(threads)``
   and reports the times and its peak RSS. Ratios are gcut3r / official of the medians and of the
@@ -228,16 +228,15 @@ def _worker(args: argparse.Namespace) -> None:
         run = _official(Path(args.official), preset, weights, views, args)
     del weights
     first = run()  # warm-up: allocator, kernel selection
-    times, loss = [], first.get("loss")
+    if args.save_outputs and "outputs" in first:
+        torch.save(first.pop("outputs"), work / Path(args.out).name.replace(".json", ".outputs.pth"))
+    times = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        result = run()
+        run()
         times.append(time.perf_counter() - t0)
-    if args.save_outputs and "outputs" in result:
-        name = Path(args.out).name.replace(".json", ".outputs.pth")
-        torch.save(result["outputs"], work / name)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    Path(args.out).write_text(json.dumps({"times": times, "peak_rss_mb": peak, "loss": loss}))
+    Path(args.out).write_text(json.dumps({"times": times, "peak_rss_mb": peak, "loss": first.get("loss")}))
 
 
 def _outputs(res: list[dict]) -> list[dict]:
