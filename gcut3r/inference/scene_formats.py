@@ -16,6 +16,9 @@ Layout of an export folder::
     images/<file>            the frames used, at the input resolution
     sparse/0/cameras.bin ... COLMAP model (binary and/or text): one PINHOLE camera per image
     transforms.json          nerfstudio, with ply_file_path = sparse_pc.ply (the point cloud)
+
+Image names are plain file names (:func:`gcut3r.io.names.check_file_name`): the writers
+refuse any other, so that no name can add a row to ``images.txt`` or point outside ``images/``.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from gcut3r.geometry.rotations import matrix_to_quaternion_np, quaternion_to_matrix_np
+from gcut3r.io.names import check_file_name
 
 #: COLMAP's camera model id of PINHOLE (fx, fy, cx, cy).
 PINHOLE = 1
@@ -49,6 +53,12 @@ class SceneCamera:
     c2w: np.ndarray
 
 
+def check_names(cams: Sequence[SceneCamera]) -> None:
+    """Refuse (InputError) a camera whose file is not a plain file name."""
+    for i, c in enumerate(cams):
+        check_file_name(c.file, f"scene camera {i} file", "export frames with plain file names")
+
+
 def colmap_pose(c2w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(qvec [qw, qx, qy, qz], tvec) of COLMAP's world-to-camera pose of a c2w (4, 4)."""
     w2c = np.linalg.inv(np.asarray(c2w, np.float64))
@@ -63,6 +73,7 @@ def colmap_params(K: np.ndarray) -> np.ndarray:
 def write_colmap_binary(folder: Path, cams: Sequence[SceneCamera], points: np.ndarray, colors: np.ndarray) -> None:
     """``cameras.bin``, ``images.bin`` (no 2-D points) and ``points3D.bin`` (no tracks) in
     ``folder``. points (N, 3) world metres, colors (N, 3) uint8."""
+    check_names(cams)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "cameras.bin", "wb") as f:
         f.write(struct.pack("<Q", len(cams)))
@@ -131,6 +142,7 @@ def read_colmap_binary(folder: Path) -> tuple[list[SceneCamera], np.ndarray, np.
 
 def write_colmap_text(folder: Path, cams: Sequence[SceneCamera], points: np.ndarray, colors: np.ndarray) -> None:
     """The same model as :func:`write_colmap_binary` in COLMAP's text format."""
+    check_names(cams)
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / "cameras.txt", "w") as f:
         f.write("# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n")
@@ -159,6 +171,7 @@ def write_colmap_text(folder: Path, cams: Sequence[SceneCamera], points: np.ndar
 
 def nerfstudio_transforms(cams: Sequence[SceneCamera], ply_file: str | None = "sparse_pc.ply") -> dict:
     """nerfstudio's ``transforms.json`` (per-frame intrinsics, OpenGL camera-to-world)."""
+    check_names(cams)
     frames = []
     for c in cams:
         fx, fy, cx, cy = colmap_params(c.K)

@@ -19,7 +19,8 @@ import cv2
 import numpy as np
 
 from gcut3r.errors import InputError
-from gcut3r.io.images import read_rgb
+from gcut3r.io.images import check_encoded, read_rgb
+from gcut3r.io.names import check_file_name
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
@@ -72,6 +73,25 @@ class FrameTable:
     def by_name(self) -> dict[str, int]:
         """{frame name (file stem): index}."""
         return {f.name: f.index for f in self.frames}
+
+
+def _head_and_tail(path: Path, head: int = 32, tail: int = 64) -> bytes:
+    """The bytes :func:`gcut3r.io.images.check_encoded` looks at, without reading the file: a
+    PNG's first ``head`` bytes (signature and size) or a JPEG's start marker, then the file's
+    last ``tail`` bytes (a valid JPEG's tail holds no start-of-frame marker, so none is misread);
+    the whole file when it is small."""
+    try:
+        with open(path, "rb") as f:
+            start = f.read(head)
+            size = f.seek(0, 2)
+            if size <= head + tail:
+                f.seek(0)
+                return f.read()
+            f.seek(size - tail)
+            end = f.read(tail)
+    except OSError as err:
+        raise InputError(f"cannot read image {path}: {err}") from err
+    return (start[:2] if start[:2] == b"\xff\xd8" else start) + end
 
 
 def _natural_key(p: Path) -> list:
@@ -208,6 +228,18 @@ class FrameSource:
         frames = [FrameInfo(i, f"frame_{i:06d}", i / self.fps if self.fps else None) for i in range(n)]
         kept = [f.index for f in self.kept_infos()] if self._count is not None else None
         return FrameTable(frames, size, True, kept)
+
+    def check_files(self) -> None:
+        """Refuse, before anything is decoded, a folder's image whose name is not a plain file
+        name (a newline or other control character: the name is written into ``cameras.json``
+        and the scene exports) or that is cut short or claims too many pixels: the checks of
+        :func:`gcut3r.io.images.check_encoded` on each file's first and last bytes (two small
+        reads per frame, not a decode). Damage that only decoding finds (garbled pixel data behind
+        an intact end) is found when the frame is read. Videos and live inputs: nothing to check."""
+        for info in self._infos or []:
+            if info.path is not None:
+                check_file_name(info.path.name, f"image {info.path!r}", "rename the file")
+                check_encoded(_head_and_tail(info.path), f"image {info.path}")
 
     def __len__(self) -> int:
         if self._infos is not None:
