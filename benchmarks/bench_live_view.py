@@ -63,6 +63,7 @@ def main() -> None:
     import gcut3r
     from gcut3r.inference import ReconstructOptions, Reconstructor
     from gcut3r.io import FrameSource
+    from gcut3r.viewer.access import viewer_url
     from gcut3r.viewer.app import free_port, start_server
     from gcut3r.viewer.live import LiveView
     from gcut3r.viewer.viser_backend import ViserBackend
@@ -87,7 +88,7 @@ def main() -> None:
                 if exe is None:
                     raise SystemExit("--browser needs chromium (tests/viewer/ensure-chromium.sh)")
                 browser = subprocess.Popen(
-                    [exe, *BROWSER_FLAGS, f"--user-data-dir={root / 'profile'}", f"http://127.0.0.1:{port}/"],
+                    [exe, *BROWSER_FLAGS, f"--user-data-dir={root / 'profile'}", viewer_url(server)],
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL,
                 )

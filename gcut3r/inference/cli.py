@@ -216,11 +216,28 @@ def run(args: argparse.Namespace) -> int:
     from gcut3r.checkpoint import checkpoint_available, load_model
     from gcut3r.inference.prior_files import read_prior_files
     from gcut3r.inference.reconstruct import ReconstructOptions, Reconstructor, check_model_priors
-    from gcut3r.inference.segments import check_segments
     from gcut3r.io.frames import FrameSource
     from gcut3r.io.outputs import check_output_dir
 
-    check_segments(args.reset_every, args.reset_overlap)  # option values first: before anything is read
+    options = ReconstructOptions(  # option values first: before anything is read (ConfigError)
+        size=args.size,
+        conf_threshold=args.conf_threshold,
+        points_from=args.points_from,
+        max_points=args.max_points,
+        conf_percentile=args.conf_percentile,
+        edge_depth_jump=args.edge_depth_jump,
+        edge_normal_deg=args.edge_normal_deg,
+        voxel_size=args.voxel_size,
+        masks=args.masks,
+        depth_png_scale=args.depth_png_scale,
+        device=args.device,
+        amp=args.amp,
+        reset_every=args.reset_every,
+        reset_overlap=args.reset_overlap,
+        check_priors=args.check_priors,
+        progress=not args.no_progress,
+        overwrite=args.overwrite,
+    )
     if not args.ckpt:
         raise InputError(f"--ckpt is required: {CHECKPOINT_HELP}")
     if not checkpoint_available(args.ckpt):
@@ -249,30 +266,12 @@ def run(args: argparse.Namespace) -> int:
     if args.compile:
         model.compile_blocks()
     check_model_priors(model, list(priors))
-    options = ReconstructOptions(
-        size=args.size,
-        conf_threshold=args.conf_threshold,
-        points_from=args.points_from,
-        max_points=args.max_points,
-        conf_percentile=args.conf_percentile,
-        edge_depth_jump=args.edge_depth_jump,
-        edge_normal_deg=args.edge_normal_deg,
-        voxel_size=args.voxel_size,
-        masks=args.masks,
-        depth_png_scale=args.depth_png_scale,
-        device=args.device,
-        amp=args.amp,
-        reset_every=args.reset_every,
-        reset_overlap=args.reset_overlap,
-        check_priors=args.check_priors,
-        progress=not args.no_progress,
-        overwrite=args.overwrite,
-    )
     if not args.view:
         summary = Reconstructor(model, args.out, options).run(source, priors)
         _report(summary, args)
         return 0
     from gcut3r.io.scene_folder import find_scenes
+    from gcut3r.viewer.access import viewer_url
     from gcut3r.viewer.app import serve, start_server
     from gcut3r.viewer.cli import wait_until_interrupted
     from gcut3r.viewer.layers import ViewSettings
@@ -282,7 +281,7 @@ def run(args: argparse.Namespace) -> int:
     server = start_server(args.view_host, args.view_port)
     try:
         live = LiveView(ViserBackend(server), points_per_frame=args.view_points)
-        print(f"live view at http://{args.view_host}:{server.get_port()}", flush=True)
+        print(f"live view at {viewer_url(server)}", flush=True)
         summary = Reconstructor(model, args.out, options).run(source, priors, observer=live)
         _report(summary, args)
         per_frame = 1e3 * summary.seconds / summary.frames
@@ -293,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
         serve(find_scenes(args.out), settings, server=server)
         print(
             f"live view: {view_ms:.1f} ms per frame of {per_frame:.1f} ms; now viewing {args.out} at "
-            f"http://{args.view_host}:{server.get_port()}  (Ctrl-C to stop)",
+            f"{viewer_url(server)}  (Ctrl-C to stop)",
             flush=True,
         )
     except BaseException:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from gcut3r.io.scene_folder import POINT_SOURCES, SceneFolder
+from gcut3r.viewer.access import start_guarded_server
 from gcut3r.viewer.layers import SceneLayers, ViewSettings
 from gcut3r.viewer.nodes import SceneGraph
 from gcut3r.viewer.viser_backend import ViserBackend, require_viser
@@ -30,9 +31,10 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def start_server(host: str, port: int) -> Any:
-    """A ``viser.ViserServer`` on ``host:port`` (quiet)."""
-    viser = require_viser()
-    return viser.ViserServer(host=host, port=port, verbose=False)
+    """A ``viser.ViserServer`` on ``host:port`` (quiet; the next free port when taken) that talks
+    only to its own page holding this run's token (:mod:`gcut3r.viewer.access`; open
+    :func:`~gcut3r.viewer.access.viewer_url`)."""
+    return start_guarded_server(require_viser(), host, port)
 
 
 def initial_camera(c2w: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,10 +156,18 @@ class ViewerApp:
         shown = len(nodes["/points"].xyz)  # type: ignore[union-attr]
         f = self.current.frame_range(settings)
         self._info.content = (
-            f"**{self.label}** — {len(self.current)} frames ({f.start}–{f.stop - 1} shown), "
+            f"**{markdown_text(self.label)}** — {len(self.current)} frames ({f.start}–{f.stop - 1} shown), "
             f"{shown:,} points, point size {settings.point_size:.3g} m  \n"
-            f"{self.current.folder.meta.get('world_frame', '')} frame, OpenCV axes, metres"
+            f"{markdown_text(str(self.current.folder.meta.get('world_frame', '')))} frame, OpenCV axes, metres"
         )
+
+
+def markdown_text(text: str) -> str:
+    """``text`` (a scene label: a folder name, anything but ``/``) as literal text inside the info
+    panel's Markdown: HTML and Markdown characters escaped, control characters dropped."""
+    text = "".join(c for c in text if c.isprintable())
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return "".join("\\" + c if c in "\\`*_{}[]()#+-.!|~" else c for c in text)
 
 
 def serve(

@@ -41,7 +41,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description=__doc__,
     )
     p.add_argument("out_dir", help="a folder written by gcut3r reconstruct or gcut3r demo")
-    p.add_argument("--host", default="127.0.0.1", help="interface to serve on (0.0.0.0: every interface)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to serve on (0.0.0.0: every interface; the page still needs the printed URL's token)",
+    )
     p.add_argument("--port", type=int, default=8080, help="port (the next free one when taken)")
     p.add_argument("--scene", default=None, help="which scene of a multi-scene folder to show first / export")
     add_view_options(p)
@@ -109,16 +113,17 @@ def run(args: argparse.Namespace) -> int:
     if args.export_html is not None:
         from gcut3r.viewer.app import export_html
 
+        # never among the files of the folder shown; its missing folder is created (as export and
+        # reconstruct create theirs), checked to be creatable before the scene is built
         path = check_output_file(args.export_html, [args.out_dir], args.overwrite, option="--export-html")
+        path.parent.mkdir(parents=True, exist_ok=True)
         size = export_html(first, path, settings)
         print(f"wrote {path} ({size / 1e6:.1f} MB): the {first.label} scene; open it in a browser (no server needed)")
         return 0
+    from gcut3r.viewer.access import viewer_url
     from gcut3r.viewer.app import serve
 
     server, _ = serve(scenes, settings, args.host, args.port)
-    print(
-        f"viewing {args.out_dir} ({', '.join(scenes)}) at http://{args.host}:{server.get_port()}  (Ctrl-C to stop)",
-        flush=True,
-    )
+    print(f"viewing {args.out_dir} ({', '.join(scenes)}) at {viewer_url(server)}  (Ctrl-C to stop)", flush=True)
     wait_until_interrupted(server)
     return 0

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gcut3r.io.scene_folder import find_scenes
+from gcut3r.viewer.access import viewer_url
 from gcut3r.viewer.app import export_html, free_port, serve
 from gcut3r.viewer.layers import ViewSettings
 from tests.viewer.browser import chromium, keep_artefact, scene_pixels, screenshot
@@ -22,7 +23,8 @@ def _served_screenshot(folder, settings, tmp_path, name):
     port = free_port()
     server, _ = serve(find_scenes(folder), settings, port=port)
     try:
-        return screenshot(f"http://127.0.0.1:{port}/", tmp_path / name, tmp_path / f"profile-{name}")
+        # the printed URL: its token becomes the cookie that the page's socket must carry
+        return screenshot(viewer_url(server), tmp_path / name, tmp_path / f"profile-{name}")
     finally:
         server.stop()
 

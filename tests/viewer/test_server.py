@@ -5,6 +5,7 @@ export refuses to overwrite; a missing viser is a one-line error."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -17,6 +18,7 @@ import pytest
 
 from gcut3r.errors import ConfigError
 from gcut3r.io.scene_folder import find_scenes
+from gcut3r.viewer.access import viewer_url
 from gcut3r.viewer.app import free_port, serve
 from tests.inference.conftest import write_capture
 from workflows.cli import main
@@ -24,25 +26,33 @@ from workflows.cli import main
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _page(port: int) -> str:
-    with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
+def _page(url: str) -> str:
+    with urllib.request.urlopen(url, timeout=10) as r:
         assert r.status == 200
         return r.read().decode()
+
+
+def _printed_url(lines: list[str], port: int) -> str:
+    """The viewer URL (with its token) that the command printed."""
+    urls = re.findall(rf"http://127\.0\.0\.1:{port}/\?token=[\w-]+", "".join(lines))
+    assert urls, "".join(lines)
+    return urls[-1]
 
 
 def test_the_server_serves_the_page_and_stops(folder):
     port = free_port()
     t0 = time.perf_counter()
     server, app = serve(find_scenes(folder["root"]), port=port)
+    url = viewer_url(server)
     try:
-        assert "<html" in _page(port).lower()
+        assert "<html" in _page(url).lower()
         assert server.get_port() == port
         assert set(app.graph.shown) >= {"/points", "/cameras/0", "/trajectory/predicted", "/trajectory/prior"}
     finally:
         server.stop()
     assert time.perf_counter() - t0 < 30
     with pytest.raises(OSError):
-        _page(port)
+        _page(url)
 
 
 def _start(args: list[str], until: str, timeout: float = 120) -> tuple[subprocess.Popen, list[str]]:
@@ -86,8 +96,8 @@ def test_gcut3r_view_serves_until_ctrl_c(folder):
     port = free_port()
     proc, lines = _start(["view", str(folder["root"]), "--port", str(port)], "viewing")
     try:
-        assert f"http://127.0.0.1:{port}" in lines[-1]
-        assert "<html" in _page(port).lower()
+        assert f"http://127.0.0.1:{port}/?token=" in lines[-1]
+        assert "<html" in _page(_printed_url(lines, port)).lower()
     finally:
         rc = _interrupt(proc)
     assert rc == 0
@@ -100,9 +110,9 @@ def test_reconstruct_view_streams_then_serves_the_outputs(tmp_path, guided_ckpt)
     args += ["--size", "224", "--poses", str(cap["root"] / "poses.txt"), "--no-progress"]
     proc, lines = _start([*args, "--view", "--view-port", str(port)], "now viewing")
     try:
-        assert any(f"live view at http://127.0.0.1:{port}" in line for line in lines)
+        assert any(f"live view at http://127.0.0.1:{port}/?token=" in line for line in lines)
         assert "ms per frame" in lines[-1]
-        assert "<html" in _page(port).lower()
+        assert "<html" in _page(_printed_url(lines, port)).lower()
         for name in ("cameras.json", "points.ply", "prior_trajectory.txt", "images/0003.jpg", "pointmaps/0003.npz"):
             assert (tmp_path / "out" / name).is_file(), name
     finally:
