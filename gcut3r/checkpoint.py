@@ -256,18 +256,47 @@ def from_lightning(ckpt: dict[str, Any]) -> dict[str, Any]:
     return {"gcut3r_format": FORMAT_VERSION, "config": meta["config"], "guidance": meta.get("guidance"), "model": sd}
 
 
-def config_from_checkpoint(ckpt: Mapping[str, Any], **overrides: Any) -> CUT3RConfig:
-    """The architecture stored in a loaded checkpoint dict (gcut3r, Lightning or official layout)."""
+def check_format(ckpt: Mapping[str, Any], source: str | os.PathLike | None = None) -> None:
+    """Refuse a gcut3r checkpoint of a format version this gcut3r does not read."""
+    version = ckpt.get("gcut3r_format")
+    if version is not None and (type(version) is not int or version != FORMAT_VERSION):
+        raise CheckpointError(
+            f"{_name(source)}gcut3r_format {version!r} is not a checkpoint format this gcut3r reads "
+            f"(version {FORMAT_VERSION}); write the file again with this version's `gcut3r export`"
+        )
+
+
+def _name(source: str | os.PathLike | None) -> str:
+    return f"{str(source)!r}: " if source is not None else ""
+
+
+def config_from_checkpoint(
+    ckpt: Mapping[str, Any], source: str | os.PathLike | None = None, **overrides: Any
+) -> CUT3RConfig:
+    """The architecture stored in a loaded checkpoint dict (gcut3r, Lightning or official layout).
+
+    Args:
+        ckpt: The dict :func:`safe_load` returned.
+        source: The file it came from, named in errors.
+        **overrides: CUT3RConfig fields to change.
+
+    Raises:
+        CheckpointError: one line naming the file and the field: an unknown format version, a
+            field of the wrong type or beyond :data:`gcut3r.backbone.config.CONFIG_LIMITS`.
+    """
     ckpt = from_lightning(dict(ckpt))
+    check_format(ckpt, source)
     if ckpt.get("gcut3r_format") is not None:
+        if not isinstance(ckpt.get("config"), Mapping):
+            raise CheckpointError(f"{_name(source)}its 'config' is not a mapping of CUT3RConfig fields")
         config = dict(ckpt["config"])
         config.update(overrides)
-        return CUT3RConfig.from_dict(config)
+        return _from_file(source, "config", lambda: CUT3RConfig.from_dict(config))
     args = ckpt.get("args")
     model_string = _args_field(args, "model")
     if not isinstance(model_string, str):
         raise CheckpointError(
-            "checkpoint has no model description: expected ckpt['config'] (gcut3r) or "
+            f"{_name(source)}checkpoint has no model description: expected ckpt['config'] (gcut3r) or "
             "ckpt['args'].model (official CUT3R constructor string)"
         )
     dpt = _args_field(args, "dpt_overrides")
@@ -276,7 +305,27 @@ def config_from_checkpoint(ckpt: Mapping[str, Any], **overrides: Any) -> CUT3RCo
     try:
         return config_from_official_args(model_string, dpt_overrides=dpt, **overrides)
     except ValueError as err:  # the string is the checkpoint's: a bad file, not a bug
-        raise CheckpointError(f"the checkpoint's model description cannot be used: {err}") from err
+        raise CheckpointError(f"{_name(source)}the checkpoint's model description cannot be used: {err}") from None
+
+
+def guidance_from_checkpoint(ckpt: Mapping[str, Any], source: str | os.PathLike | None = None) -> GuidanceConfig | None:
+    """The :class:`GuidanceConfig` a gcut3r checkpoint stores (None for plain CUT3R), checked
+    like :func:`config_from_checkpoint` (including its ``modality_args``)."""
+    ckpt = from_lightning(dict(ckpt))
+    stored = ckpt.get("guidance") if ckpt.get("gcut3r_format") is not None else None
+    if stored is None:
+        return None
+    if not isinstance(stored, Mapping):
+        raise CheckpointError(f"{_name(source)}its 'guidance' is not a mapping of GuidanceConfig fields")
+    return _from_file(source, "guidance", lambda: GuidanceConfig.from_dict(dict(stored)))
+
+
+def _from_file(source: str | os.PathLike | None, what: str, build: Any) -> Any:
+    """``build()``, with a configuration error reported as the file's (one line)."""
+    try:
+        return build()
+    except ConfigError as err:
+        raise CheckpointError(f"{_name(source)}the checkpoint's {what} is refused: {err}") from None
 
 
 def official_state_dict(state_dict: Mapping[str, Tensor]) -> dict[str, Tensor]:
@@ -293,6 +342,45 @@ def official_state_dict(state_dict: Mapping[str, Tensor]) -> dict[str, Tensor]:
     return sd
 
 
+#: Storage dtypes a floating-point parameter may have in a file (cast to the model's on load).
+FLOAT_STORAGE = (torch.float32, torch.float16, torch.bfloat16, torch.float64)
+#: The most parameters a checkpoint's config may ask for (4e9: 16 GB in float32, five times the
+#: released 512 model), checked on the meta device before any memory is allocated.
+MAX_PARAMETERS = 4_000_000_000
+
+
+def state_dict_report(
+    model: torch.nn.Module, state_dict: Mapping[str, Tensor], skip_prefix: str | None = None
+) -> dict[str, list[str]]:
+    """Every key of ``state_dict`` that ``model`` lacks, misses or has with another shape or an
+    incompatible dtype (a float parameter stored as integers or booleans). ``model`` may live on
+    the meta device: only names, shapes and dtypes are compared."""
+    own = model.state_dict()
+    if skip_prefix is not None:
+        own = {k: v for k, v in own.items() if not k.startswith(skip_prefix)}
+    missing = [k for k in own if k not in state_dict]
+    unexpected = [k for k in state_dict if k not in own]
+    mismatched = []
+    for k, v in state_dict.items():
+        if k not in own:
+            continue
+        if not isinstance(v, Tensor):
+            mismatched.append(f"{k}: checkpoint {type(v).__name__} vs model tensor")
+        elif tuple(v.shape) != tuple(own[k].shape):
+            mismatched.append(f"{k}: checkpoint {tuple(v.shape)} vs model {tuple(own[k].shape)}")
+        elif v.dtype != own[k].dtype and not (own[k].is_floating_point() and v.dtype in FLOAT_STORAGE):
+            mismatched.append(f"{k}: checkpoint dtype {v.dtype} vs model {own[k].dtype}")
+    return {"missing": missing, "unexpected": unexpected, "mismatched": mismatched}
+
+
+def _raise_mismatch(report: dict[str, list[str]], source: str | os.PathLike | None = None) -> None:
+    hint = ""
+    if any(k.startswith(GUIDANCE_PREFIX) for k in report["unexpected"]):
+        hint = "\n  (the checkpoint has G-CUT3R guidance parameters: load it with gcut3r.load_model(path))"
+    what = f"checkpoint {str(source)!r}" if source is not None else "checkpoint"
+    raise CheckpointError(f"{what} does not match the model:\n" + _format_report(report) + hint)
+
+
 def load_state_dict_checked(
     model: torch.nn.Module, state_dict: Mapping[str, Tensor], strict: bool = True, skip_prefix: str | None = None
 ) -> dict[str, list[str]]:
@@ -306,31 +394,68 @@ def load_state_dict_checked(
 
     Returns:
         ``{"missing": [...], "unexpected": [...], "mismatched": [...]}`` (all empty when strict
-        loading succeeds).
+        loading succeeds); tensors of another shape or dtype are not loaded.
 
     Raises:
-        CheckpointError: in strict mode, if any key is missing, unexpected or of another shape;
-            the message lists them.
+        CheckpointError: in strict mode, if any key is missing, unexpected or of another shape or
+            dtype; the message lists them.
     """
-    own = model.state_dict()
-    if skip_prefix is not None:
-        own = {k: v for k, v in own.items() if not k.startswith(skip_prefix)}
-    missing = [k for k in own if k not in state_dict]
-    unexpected = [k for k in state_dict if k not in own]
-    mismatched = [
-        f"{k}: checkpoint {tuple(v.shape)} vs model {tuple(own[k].shape)}"
-        for k, v in state_dict.items()
-        if k in own and tuple(v.shape) != tuple(own[k].shape)
-    ]
-    report = {"missing": missing, "unexpected": unexpected, "mismatched": mismatched}
-    if strict and (missing or unexpected or mismatched):
-        hint = ""
-        if any(k.startswith(GUIDANCE_PREFIX) for k in unexpected):
-            hint = "\n  (the checkpoint has G-CUT3R guidance parameters: load it with gcut3r.load_model(path))"
-        raise CheckpointError("checkpoint does not match the model:\n" + _format_report(report) + hint)
-    loadable = {k: v for k, v in state_dict.items() if k in own and tuple(v.shape) == tuple(own[k].shape)}
+    report = state_dict_report(model, state_dict, skip_prefix)
+    if strict and any(report.values()):
+        _raise_mismatch(report)
+    bad = {m.split(":")[0] for m in report["mismatched"]}
+    loadable = {k: v for k, v in state_dict.items() if k not in bad and k not in report["unexpected"]}
     model.load_state_dict(loadable, strict=False)
     return report
+
+
+def _block_lists(config: CUT3RConfig, guidance: GuidanceConfig | None) -> dict[str, int]:
+    """State-dict prefixes of the repeated blocks and how many the configs imply."""
+    lists = {
+        "enc_blocks": config.enc_depth,
+        "enc_blocks_ray_map": config.ray_enc_depth,
+        "dec_blocks": config.dec_depth,
+        "dec_blocks_state": config.dec_depth,
+    }
+    if guidance is not None and guidance.fusion != "pow3r":
+        if guidance.shared_encoder:
+            lists[GUIDANCE_PREFIX + "shared_blocks"] = guidance.encoder_depth
+        for name in guidance.modalities:
+            args = guidance.modality_args.get(name, {})
+            depth = 0 if guidance.shared_encoder else guidance.encoder_depth
+            lists[f"{GUIDANCE_PREFIX}modalities.{name}.blocks"] = args.get("encoder_depth", depth)
+    return lists
+
+
+def check_size(config: CUT3RConfig, state_dict: Mapping[str, Any], strict: bool, source: str | os.PathLike) -> None:
+    """Refuse, from the config alone, a model beyond :data:`MAX_PARAMETERS` or (strict) one that
+    needs more values than the file's tensors hold."""
+    floor = config.parameter_floor()
+    if floor > MAX_PARAMETERS:
+        raise CheckpointError(
+            f"{str(source)!r}: its config asks for more than {floor:,} parameters; gcut3r builds at most {MAX_PARAMETERS:,}"
+        )
+    held = sum(v.numel() for v in state_dict.values() if isinstance(v, Tensor))
+    if strict and held < floor:
+        raise CheckpointError(
+            f"{str(source)!r}: its config needs at least {floor:,} weights but its tensors hold {held:,}; the config "
+            "and the weights do not belong together"
+        )
+
+
+def check_block_counts(
+    config: CUT3RConfig, guidance: GuidanceConfig | None, keys: set[str], source: str | os.PathLike
+) -> None:
+    """Refuse a file whose tensors do not hold the blocks its config implies, before the model
+    is built (a 1 kB file claiming 60 blocks costs nothing to refuse)."""
+    for prefix, count in _block_lists(config, guidance).items():
+        found = {k[len(prefix) + 1 :].split(".")[0] for k in keys if k.startswith(prefix + ".")}
+        if found != {str(i) for i in range(count)}:
+            raise CheckpointError(
+                f"{str(source)!r}: its config implies {count} blocks {prefix}.0..{count - 1}, but its tensors hold "
+                f"{len(found)} ({', '.join(sorted(found, key=lambda x: (len(x), x))[:5]) or 'none'}); the config and "
+                "the weights do not belong together"
+            )
 
 
 def _format_report(report: dict[str, list[str]], limit: int = 20) -> str:
@@ -373,20 +498,16 @@ def load_model(
     """
     ckpt = from_lightning(safe_load(path, map_location=map_location))
     if "model" not in ckpt or not isinstance(ckpt["model"], Mapping):
-        raise CheckpointError(f"{str(path)!r} has no 'model' state dict (keys: {sorted(ckpt)[:10]})")
-    config = config_from_checkpoint(ckpt, **overrides)
+        raise CheckpointError(f"{str(path)!r} has no 'model' state dict (keys: {sorted(map(str, ckpt))[:10]})")
+    config = config_from_checkpoint(ckpt, path, **overrides)
+    odd = [k for k, v in ckpt["model"].items() if not (isinstance(k, str) and isinstance(v, Tensor))]
+    if odd:
+        raise CheckpointError(f"{str(path)!r}: its state dict entry {odd[0]!r} is not a named tensor")
     own_format = ckpt.get("gcut3r_format") is not None
     state_dict = dict(ckpt["model"]) if own_format else official_state_dict(ckpt["model"])
     guided_keys = [k for k in state_dict if k.startswith(GUIDANCE_PREFIX)]
-    stored = ckpt.get("guidance") if own_format else None
-    if isinstance(guidance, str):
-        if guidance != "auto":
-            raise ConfigError(f"guidance must be 'auto', None or a GuidanceConfig, got {guidance!r}")
-        target = GuidanceConfig.from_dict(dict(stored)) if stored is not None else None
-    elif guidance is None:
-        target = None
-    else:
-        target = guidance if isinstance(guidance, GuidanceConfig) else GuidanceConfig.from_dict(dict(guidance))
+    stored = guidance_from_checkpoint(ckpt, path) if isinstance(guidance, str) else None
+    target = _target_guidance(guidance, stored)
     if target is None and guided_keys:
         if not drop_guidance:
             raise CheckpointError(
@@ -395,20 +516,52 @@ def load_model(
                 "only its CUT3R part"
             )
         state_dict = {k: v for k, v in state_dict.items() if not k.startswith(GUIDANCE_PREFIX)}
-    with torch.device("meta"):
-        model = CUT3R(config) if target is None else GCUT3R(config, target)
+    fresh_guidance = target is not None and not guided_keys  # a CUT3R checkpoint into G-CUT3R
+    skip = GUIDANCE_PREFIX if fresh_guidance else None
+    check_size(config, state_dict, strict, path)
+    if strict:
+        check_block_counts(config, None if fresh_guidance else target, set(state_dict), path)
+    model = _build_on_meta(config, target, path)
+    report = state_dict_report(model, state_dict, skip_prefix=skip)
+    if strict and any(report.values()):
+        _raise_mismatch(report, path)
     model = model.to_empty(device=map_location)
-    if target is not None and not guided_keys:
-        # a CUT3R checkpoint into G-CUT3R: check and load the CUT3R part, start the guidance fresh
-        report = load_state_dict_checked(model, state_dict, strict=strict, skip_prefix=GUIDANCE_PREFIX)
+    load_state_dict_checked(model, state_dict, strict=strict, skip_prefix=skip)
+    if fresh_guidance:  # check and load the CUT3R part, start the guidance fresh
         with torch.no_grad():
             model.guidance.reset_parameters()
-    else:
-        report = load_state_dict_checked(model, state_dict, strict=strict)
     if not strict and (report["missing"] or report["mismatched"]):
         _reinit_missing(model, report)
     model.load_report = report  # type: ignore[attr-defined]
     return model.eval()
+
+
+def _target_guidance(
+    guidance: GuidanceConfig | Mapping[str, Any] | str | None, stored: GuidanceConfig | None
+) -> GuidanceConfig | None:
+    """The guidance :func:`load_model` builds: the stored one for ``"auto"``, else the asked one."""
+    if isinstance(guidance, str):
+        if guidance != "auto":
+            raise ConfigError(f"guidance must be 'auto', None or a GuidanceConfig, got {guidance!r}")
+        return stored
+    if guidance is None or isinstance(guidance, GuidanceConfig):
+        return guidance
+    return GuidanceConfig.from_dict(dict(guidance))
+
+
+def _build_on_meta(config: CUT3RConfig, guidance: GuidanceConfig | None, source: str | os.PathLike) -> CUT3R:
+    """The model of a checkpoint's configs on the meta device (no memory), refused beyond
+    :data:`MAX_PARAMETERS` or when the configs do not fit together (one line naming the file)."""
+    with torch.device("meta"):
+        model = _from_file(
+            source, "configuration", lambda: CUT3R(config) if guidance is None else GCUT3R(config, guidance)
+        )
+    n = sum(p.numel() for p in model.parameters())
+    if n > MAX_PARAMETERS:
+        raise CheckpointError(
+            f"{str(source)!r}: its config asks for {n:,} parameters, more than gcut3r builds ({MAX_PARAMETERS:,})"
+        )
+    return model
 
 
 def _reinit_missing(model: CUT3R, report: dict[str, list[str]]) -> None:

@@ -72,7 +72,7 @@ def _inspect(args: argparse.Namespace) -> int:
     from gcut3r.checkpoint import config_from_checkpoint, safe_load
 
     ckpt = safe_load(args.path)
-    config = config_from_checkpoint(ckpt)
+    config = config_from_checkpoint(ckpt, args.path)
     sd = ckpt.get("model", {})
     n = sum(v.numel() for k, v in sd.items() if hasattr(v, "numel") and ".layer_rn." not in k)
     print(f"{args.path}: {len(sd)} state-dict entries, {n:,} parameters")
@@ -87,16 +87,17 @@ def _info(args: argparse.Namespace) -> int:
     from gcut3r.backbone.model import CUT3R
     from gcut3r.flops import frame_flops, parameter_counts
     from gcut3r.guidance import GCUT3R, GuidanceConfig, list_modalities
+    from gcut3r.guidance.placement import default_taps
 
     priors = list_modalities() if args.priors == "all" else [p.strip() for p in args.priors.split(",") if p.strip()]
     h, w = (int(x) for x in args.size.lower().split("x"))
     if args.ckpt:
-        from gcut3r.checkpoint import config_from_checkpoint, safe_load
+        from gcut3r.checkpoint import check_size, config_from_checkpoint, guidance_from_checkpoint, safe_load
 
         ckpt = safe_load(args.ckpt)
-        config = config_from_checkpoint(ckpt)
-        stored = ckpt.get("guidance")
-        guidance = GuidanceConfig.from_dict(dict(stored)) if stored else None
+        config = config_from_checkpoint(ckpt, args.ckpt)
+        check_size(config, {}, strict=False, source=args.ckpt)  # the meta build below has a bounded cost
+        guidance = guidance_from_checkpoint(ckpt, args.ckpt)
         name = args.ckpt
         if args.priors == "all":
             priors = list(guidance.modalities) if guidance is not None else []
@@ -105,7 +106,7 @@ def _info(args: argparse.Namespace) -> int:
         guidance = None
         name = args.preset
     if guidance is None and (priors or not args.ckpt):
-        taps = tuple(int(t) for t in args.taps.split(",")) if args.taps else (0, 1, 2, 3, 4)
+        taps = _taps(args.taps) if args.taps else default_taps(config.dec_depth, args.fusion)
         guidance = GuidanceConfig(modalities=tuple(priors) or tuple(list_modalities()), fusion=args.fusion, taps=taps)
     with torch.device("meta"):
         plain = CUT3R(config)
@@ -126,6 +127,13 @@ def _info(args: argparse.Namespace) -> int:
     if guidance is not None:
         _print_modalities(guided.guidance.modalities)
     return 0
+
+
+def _taps(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise UserError(f"--taps {text!r}: give decoder positions as integers, comma-separated (e.g. 0,1,2)") from None
 
 
 def _print_modalities(modalities) -> None:
@@ -149,6 +157,10 @@ def _export(args: argparse.Namespace) -> int:
     if (args.out is None) == (args.hub_dir is None):
         raise UserError("gcut3r export: give an output file (.pth or .safetensors) or --hub-dir DIR, one of the two")
     # before anything is read
+    if args.hub_dir is not None:
+        from gcut3r.hub import check_license
+
+        check_license(args.license, option="--license")
     if args.out is not None:
         check_output_file(args.out, [args.ckpt], args.overwrite, option="out")
     else:
@@ -202,7 +214,11 @@ def build_parser(
     )
     info.add_argument("--size", default="384x512", help="HxW in pixels (default: %(default)s)")
     info.add_argument("--fusion", default="zeroconv", choices=["zeroconv", "conv", "pow3r"], help="fusion variant")
-    info.add_argument("--taps", default=None, help="decoder tap positions, comma-separated (default 0,1,2,3,4)")
+    info.add_argument(
+        "--taps",
+        default=None,
+        help="decoder tap positions, comma-separated (default: 0,1,2,3,4 as far as the decoder reaches)",
+    )
     info.set_defaults(func=_info)
 
     export = sub.add_parser("export", help="write a weights-only inference checkpoint from a training checkpoint")

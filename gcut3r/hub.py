@@ -10,6 +10,7 @@ is returned as it is. gcut3r never uploads: ``gcut3r export --hub-dir`` prepares
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import unquote
@@ -28,6 +29,12 @@ class HubError(UserError, RuntimeError):
 #: Hub revisions that contain "/" and are recognised as they are written: pull-request refs
 #: (``refs/pr/7``) and converted branches (``refs/convert/parquet``).
 _SLASHED_REFS = (("refs", "pr"), ("refs", "convert"))
+#: One part of a Hub repository id (``ORG`` or ``REPO``), as the Hub allows them: letters, digits,
+#: ``-``, ``_``, ``.``, at most 96, neither starting nor ending with ``-`` or ``.``.
+_REPO_PART = re.compile(r"[A-Za-z0-9_](?:[A-Za-z0-9_.-]{0,94}[A-Za-z0-9_])?")
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+#: A licence identifier of the Hub's model-card header (``cc-by-nc-sa-4.0``, ``mit``, ``other``).
+_LICENSE = re.compile(r"[A-Za-z0-9][A-Za-z0-9.+_-]{0,99}")
 
 
 @dataclass(frozen=True)
@@ -61,7 +68,39 @@ class HubPath:
                 revision = "/".join([revision, *path[:2]])
                 path = path[2:]
             revision = unquote(revision)
+        _check_names(text, org, repo, path, revision)
         return cls(f"{org}/{repo}", "/".join(path), revision)
+
+
+def _check_names(text: str, org: str, repo: str, path: list[str], revision: str | None) -> None:
+    """Refuse what could leave the Hub cache or is no Hub name: ``.`` / ``..`` in any part
+    (the revision after URL-decoding, so ``@..%2F..`` too), control characters, repository ids
+    the Hub does not allow (one line naming the name)."""
+    for part in (org, repo):
+        if not _REPO_PART.fullmatch(part) or "--" in part or ".." in part:
+            raise ConfigError(
+                f"{text!r}: {part!r} is not a Hub organisation or repository name (letters, digits, '-', '_', '.'; "
+                "at most 96; no '--' or '..'; not starting or ending with '-' or '.')"
+            )
+    parts = [*path, *(revision.split("/") if revision is not None else [])]
+    if any(p in (".", "..") for p in parts) or _CONTROL.search("/".join(parts)):
+        raise ConfigError(
+            f"{text!r}: the file and revision of a Hub name may not contain '.' or '..' parts or control "
+            "characters (write hf://ORG/REPO[@REVISION]/FILE)"
+        )
+    if revision is not None and (revision.startswith("/") or revision.endswith("/") or "//" in revision):
+        raise ConfigError(f"{text!r}: the revision {revision!r} has an empty part")
+
+
+def check_license(text: str, option: str = "license") -> str:
+    """A licence identifier for the model card's YAML header: one line of letters, digits and
+    ``. + _ -`` (no newline, control character, space or YAML syntax), at most 100 characters."""
+    if not _LICENSE.fullmatch(text):
+        raise ConfigError(
+            f"{option} {text!r}: give a licence identifier on one line (e.g. cc-by-nc-sa-4.0, mit, apache-2.0): "
+            "letters, digits and . + _ -, no newlines, spaces or control characters, at most 100 characters"
+        )
+    return text
 
 
 def is_hub_path(path: str | os.PathLike) -> bool:
@@ -118,6 +157,7 @@ def write_hub_dir(model, folder: Path, source: str, license: str, dtype=None) ->
     from gcut3r import __version__
     from gcut3r.checkpoint import FORMAT_VERSION, save_model
 
+    check_license(license)
     folder.mkdir(parents=True, exist_ok=True)
     weights = folder / "model.safetensors"
     save_model(model, weights, extra={"exported_from": source}, dtype=dtype)

@@ -54,7 +54,15 @@ def write_safetensors(payload: Mapping[str, Any], path: Path) -> None:
                 ) from None
     tmp = Path(str(path) + ".tmp")
     save_file(tensors, str(tmp), metadata=meta)
+    os.chmod(tmp, new_file_mode())  # safetensors creates its files 0600; .pth files get the umask's mode
     os.replace(tmp, path)
+
+
+def new_file_mode() -> int:
+    """The permissions a new file gets from ``open()`` under the current umask (0644 for 022)."""
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def read_safetensors(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -75,8 +83,12 @@ def read_safetensors(path: Path, map_location: str | torch.device = "cpu") -> di
             "write it with `gcut3r export CKPT model.safetensors`"
         )
     try:
+        version: int | str = int(meta["gcut3r_format"])
+    except ValueError:
+        version = meta["gcut3r_format"]  # refused, naming the file, by gcut3r.checkpoint.check_format
+    try:
         out: dict[str, Any] = {
-            "gcut3r_format": int(meta["gcut3r_format"]),
+            "gcut3r_format": version,
             "config": json.loads(meta["config"]),
             "model": state,
             "guidance": json.loads(meta["guidance"]) if "guidance" in meta else None,

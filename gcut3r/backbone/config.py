@@ -10,7 +10,10 @@ from __future__ import annotations
 import dataclasses
 import fnmatch
 import math
-from collections.abc import Callable
+import numbers
+import types
+import typing
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -59,6 +62,13 @@ class CUT3RConfig:
         encoder_qk_fp16: Round the image encoder's q/k to float16 around RoPE, as the official
             code does. Keep it on to reproduce the released checkpoints (turning it off changes
             outputs by ~3e-5); it has no effect on the ray-map encoder, decoders or heads.
+
+    Limits: every field must have its annotated type (an integer is not a bool, a float or a
+    string; a list is accepted for a tuple), and sizes stay within :data:`CONFIG_LIMITS`: depths
+    1..64 (``ray_enc_depth`` 0..64), widths 1..8192, heads 1..256, ``patch_size`` 1..64,
+    ``state_size`` and ``local_mem_size`` 1..16384, image sides 1..16384, ``mlp_ratio`` in
+    (0, 64], ``norm_eps`` in (0, 1), ``rope_base`` in (0, 1e9]. The released models use a fraction
+    of that; the bounds keep a crafted weights file from asking for an arbitrarily large build.
     """
 
     img_size: tuple[int, int] = (512, 512)
@@ -90,6 +100,7 @@ class CUT3RConfig:
     encoder_qk_fp16: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self, CONFIG_LIMITS)
         self.img_size = tuple(int(s) for s in self.img_size)  # type: ignore[assignment]
         self.dpt_layer_dims = tuple(int(d) for d in self.dpt_layer_dims)  # type: ignore[assignment]
         self.depth_mode = _mode(self.depth_mode, "depth_mode")
@@ -136,15 +147,146 @@ class CUT3RConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CUT3RConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise a ValueError naming them."""
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"a CUT3RConfig must be a mapping of its fields, got {type(data).__name__}")
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown = sorted(str(k) for k in set(data) - known)
         if unknown:
             raise ConfigError(f"unknown CUT3RConfig keys {unknown}; known keys: {sorted(known)}")
         return cls(**data)
 
+    def parameter_floor(self) -> int:
+        """A lower bound of the model's parameter count from the config alone (the attention and
+        MLP weights of the encoder and decoder blocks plus the state tokens; no build needed)."""
+
+        def block(width: int) -> int:  # q, k, v, out projections and the two MLP layers
+            return 4 * width * width + 2 * width * math.floor(width * self.mlp_ratio)
+
+        encoders = (self.enc_depth + self.ray_enc_depth) * block(self.enc_embed_dim)
+        return encoders + 2 * self.dec_depth * block(self.dec_embed_dim) + self.state_size * self.enc_embed_dim
+
     def replace(self, **changes: Any) -> CUT3RConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+
+#: Inclusive ranges of the integer fields (and of the integers inside tuple fields) and
+#: ``(low, high]`` ranges of the float fields of :class:`CUT3RConfig`.
+CONFIG_LIMITS: dict[str, tuple[float, float]] = {
+    "img_size": (1, 16384),
+    "patch_size": (1, 64),
+    "enc_embed_dim": (1, 8192),
+    "enc_depth": (1, 64),
+    "enc_num_heads": (1, 256),
+    "ray_enc_depth": (0, 64),
+    "ray_enc_num_heads": (1, 256),
+    "dec_embed_dim": (1, 8192),
+    "dec_depth": (1, 64),
+    "dec_num_heads": (1, 256),
+    "state_dec_num_heads": (1, 256),
+    "state_size": (1, 16384),
+    "local_mem_size": (1, 16384),
+    "mlp_ratio": (0.0, 64.0),
+    "norm_eps": (0.0, 0.999),
+    "rope_base": (0.0, 1e9),
+    "dpt_feature_dim": (1, 8192),
+    "dpt_last_dim": (1, 8192),
+    "dpt_layer_dims": (1, 8192),
+}
+
+
+def check_fields(obj: Any, limits: Mapping[str, tuple[float, float]], prefix: str = "") -> None:
+    """Check every field of the dataclass instance ``obj`` against its annotation and ``limits``.
+
+    Raises:
+        ConfigError: one line naming the first bad field, its value and what is expected, e.g.
+            ``enc_depth = '2': expected an integer in 1..64``.
+    """
+    hints = typing.get_type_hints(type(obj))
+    for f in dataclasses.fields(obj):
+        found = _first_problem(f"{prefix}{f.name}", getattr(obj, f.name), hints[f.name], limits.get(f.name))
+        if found is not None:
+            where, value, problem = found
+            raise ConfigError(f"{where} = {value!r}: expected {problem}")
+
+
+def _first_problem(where: str, value: Any, hint: Any, limit: tuple[float, float] | None) -> tuple[str, Any, str] | None:
+    """``(where, value, expected)`` of the first mismatch, entering mappings key by key."""
+    if (typing.get_origin(hint) is dict or hint is dict) and isinstance(value, Mapping):
+        key_hint, val_hint = typing.get_args(hint) or (Any, Any)
+        for k, v in value.items():
+            if value_problem(k, key_hint) is not None:
+                return where, k, f"keys that are {value_problem(k, key_hint)}"
+            found = _first_problem(f"{where}.{k}", v, val_hint, limit)
+            if found is not None:
+                return found
+        return None
+    problem = value_problem(value, hint, limit)
+    return None if problem is None else (where, value, problem)
+
+
+def value_problem(value: Any, hint: Any, limit: tuple[float, float] | None = None) -> str | None:
+    """What ``value`` should be to match the type ``hint`` (and ``limit`` for its numbers), or
+    None when it does. Knows int, float, bool, str, Literal, unions / Optional, tuple and
+    sequence, dict and Any; any other annotation is accepted as it is."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return None
+    if origin is Literal:
+        ok = any(type(value) is type(a) and value == a for a in args)
+        return None if ok else "one of " + ", ".join(repr(a) for a in args)
+    if origin in (typing.Union, types.UnionType):
+        problems = [value_problem(value, a, limit) for a in args]
+        if any(p is None for p in problems):
+            return None
+        return " or ".join("null" if a is type(None) else str(p) for a, p in zip(args, problems, strict=True))
+    if hint is type(None):
+        return None if value is None else "null"
+    if origin is tuple or origin in (Sequence, list, typing.Sequence):
+        return _sequence_problem(value, hint, limit)
+    if origin is dict or hint is dict:
+        if not isinstance(value, Mapping):
+            return "a mapping"
+        key_hint, val_hint = args if args else (Any, Any)
+        bad = [p for k, v in value.items() for p in (value_problem(k, key_hint), value_problem(v, val_hint)) if p]
+        return f"a mapping ({bad[0]} inside)" if bad else None
+    return _scalar_problem(value, hint, limit)
+
+
+def _sequence_problem(value: Any, hint: Any, limit: tuple[float, float] | None) -> str | None:
+    args = typing.get_args(hint)
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        return "a list"
+    if typing.get_origin(hint) is tuple and args and args[-1] is not Ellipsis:
+        if len(value) != len(args):
+            return f"a list of {len(args)} values"
+        hints = list(args)
+    else:
+        hints = [args[0] if args else Any] * len(value)
+    for item, item_hint in zip(value, hints, strict=True):
+        problem = value_problem(item, item_hint, limit)
+        if problem is not None:
+            return f"a list of values each {problem} (not {item!r})"
+    return None
+
+
+def _scalar_problem(value: Any, hint: Any, limit: tuple[float, float] | None) -> str | None:
+    if hint is bool:
+        return None if isinstance(value, bool) else "true or false"
+    if hint is str:
+        return None if isinstance(value, str) else "a string"
+    if hint is int:
+        lo, hi = limit if limit is not None else (-math.inf, math.inf)
+        text = f"an integer in {int(lo)}..{int(hi)}" if limit is not None else "an integer"
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool) and lo <= value <= hi
+        return None if ok else text
+    if hint is float:
+        lo, hi = limit if limit is not None else (-math.inf, math.inf)
+        text = f"a number in ({lo:g}, {hi:g}]" if limit is not None else "a number"
+        if not isinstance(value, numbers.Real) or isinstance(value, bool):
+            return text
+        return None if limit is None or lo < value <= hi else text
+    return None
 
 
 def _mode(value: Any, name: str) -> tuple[str, float, float]:

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import typing
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from gcut3r.backbone.config import check_fields, value_problem
 from gcut3r.errors import ConfigError
 from gcut3r.guidance.placement import IMAGE, check_combination, check_streams, check_tap_levels
 
@@ -60,6 +63,13 @@ class GuidanceConfig:
             16x16 patch stem (0 = none, the default: one patch conv per modality). The paper's
             stems output F in R^{C x H x W}, which may mean a full-resolution layer before the ViT.
         depth: Deprecated name of ``encoder_depth`` (still read from old recipes and checkpoints).
+
+    Limits: fields must have their annotated types (see :func:`gcut3r.backbone.config.check_fields`)
+    within :data:`GUIDANCE_LIMITS`: ``embed_dim`` 1..8192, ``num_heads`` 1..256, ``encoder_depth``
+    0..64, ``stem_pre_conv`` 0..4096, ``mlp_ratio`` in (0, 64] (taps and tap levels are bounded by
+    the decoder and the encoder depth).
+    :meth:`from_dict` (what checkpoints are read with) also checks ``modality_args`` against the
+    arguments each modality's class accepts (:func:`check_modality_args`).
     """
 
     modalities: tuple[str, ...]
@@ -88,6 +98,9 @@ class GuidanceConfig:
             self.encoder_depth, self.depth = int(self.depth), None
         if isinstance(self.modalities, str):
             self.modalities = tuple(m.strip() for m in self.modalities.split(",") if m.strip())
+        if isinstance(self.streams, str):
+            self.streams = check_streams(self.streams)
+        check_fields(self, GUIDANCE_LIMITS)
         self.modalities = tuple(self.modalities)
         self.taps = tuple(int(t) for t in self.taps)
         self.modality_args = {k: dict(v) for k, v in self.modality_args.items()}
@@ -138,4 +151,69 @@ class GuidanceConfig:
             raise ConfigError(f"unknown GuidanceConfig keys {unknown}; known keys: {sorted(known)}")
         if "modalities" not in data:
             raise ConfigError("a guidance config needs 'modalities' (names from gcut3r.list_modalities())")
-        return cls(**data)
+        config = cls(**data)
+        check_modality_args(config.modality_args)
+        return config
+
+
+#: Inclusive ranges of the integer fields (and of the integers in tuple fields) and ``(low,
+#: high]`` ranges of the float fields of :class:`GuidanceConfig`; also applied to the
+#: modality arguments of the same names (``modality_args.NAME.encoder_depth`` ...).
+GUIDANCE_LIMITS: dict[str, tuple[float, float]] = {
+    "embed_dim": (1, 8192),
+    "encoder_depth": (0, 64),
+    "depth": (0, 64),
+    "num_heads": (1, 256),
+    "mlp_ratio": (0.0, 64.0),
+    "stem_pre_conv": (0, 4096),
+    "pre_conv": (0, 4096),
+    "patch_size": (1, 64),
+}
+
+
+def modality_arguments(cls: type) -> dict[str, Any]:
+    """The keyword arguments a modality class accepts, with their annotations (``Any`` where
+    unknown): its ``__init__``'s and, through ``**kwargs``, those of its bases up to ``Modality``."""
+    accepted: dict[str, Any] = {}
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        try:
+            hints = typing.get_type_hints(init)
+        except (NameError, TypeError, AttributeError):  # a plugin annotation that does not resolve: names only
+            hints = {}
+        params = inspect.signature(init).parameters.values()
+        for p in params:
+            if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY):
+                accepted.setdefault(p.name, hints.get(p.name, Any))
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    return accepted
+
+
+def check_modality_args(modality_args: dict[str, dict[str, Any]]) -> None:
+    """Each entry of registered modalities names arguments its class accepts, with values of
+    their annotated types (integers of the names in :data:`GUIDANCE_LIMITS` within those limits).
+    Names that are not registered are left to the model build (which lists the registered ones).
+
+    Raises:
+        ConfigError: one line, e.g. ``modality_args.NAME.bogus: not an argument of modality 'NAME'; it
+            accepts: ...``.
+    """
+    from gcut3r.guidance.registry import get_modality_class, list_modalities
+
+    registered = set(list_modalities())
+    for name, args in modality_args.items():
+        if name not in registered:
+            continue
+        accepted = modality_arguments(get_modality_class(name))
+        for key, value in args.items():
+            where = f"modality_args.{name}.{key}"
+            if key not in accepted:
+                raise ConfigError(
+                    f"{where}: not an argument of modality {name!r}; it accepts: {', '.join(sorted(accepted))}"
+                )
+            problem = value_problem(value, accepted[key], GUIDANCE_LIMITS.get(key))
+            if problem is not None:
+                raise ConfigError(f"{where} = {value!r}: expected {problem}")

@@ -49,7 +49,7 @@ from gcut3r.errors import ConfigError
 from gcut3r.guidance.config import GuidanceConfig
 from gcut3r.guidance.errors import PriorError
 from gcut3r.guidance.modality import PriorContext
-from gcut3r.guidance.placement import IMAGE, POSE_TOKEN, STATE, default_levels
+from gcut3r.guidance.placement import IMAGE, POSE_TOKEN, STATE, default_levels, last_tap
 from gcut3r.guidance.registry import create_modality, get_modality_class, list_modalities
 from gcut3r.layers.block import Block
 from gcut3r.layers.mlp import Mlp
@@ -90,7 +90,7 @@ class Guidance(nn.Module):
         dim = backbone.dec_embed_dim
         width = config.embed_dim or dim
         heads = config.num_heads or backbone.dec_num_heads
-        limit = backbone.dec_depth - 1 if config.fusion == "pow3r" else backbone.dec_depth
+        limit = last_tap(backbone.dec_depth, config.fusion)
         if config.taps and config.taps[-1] > limit:
             raise ConfigError(
                 f"tap position {config.taps[-1]} is beyond the decoder: positions go from 0 (before the first "

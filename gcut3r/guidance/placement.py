@@ -52,6 +52,22 @@ IMAGE, POSE_TOKEN, STATE = "image", "pose_token", "state"
 STREAMS = (IMAGE, POSE_TOKEN, STATE)
 
 
+#: The paper's decoder taps: before the first block and after each of the next four.
+PAPER_TAPS = (0, 1, 2, 3, 4)
+
+
+def last_tap(dec_depth: int, fusion: str) -> int:
+    """The last decoder position a tap can have: ``dec_depth`` (after the last block), or
+    ``dec_depth - 1`` for ``pow3r`` (which injects inside a block)."""
+    return dec_depth - 1 if fusion == "pow3r" else dec_depth
+
+
+def default_taps(dec_depth: int, fusion: str = "zeroconv") -> tuple[int, ...]:
+    """The paper's taps (0..4) that a decoder of ``dec_depth`` blocks has: (0, 1, 2, 3) for a
+    3-block decoder, (0, 1, 2) with ``pow3r`` there."""
+    return tuple(t for t in PAPER_TAPS if t <= last_tap(dec_depth, fusion))
+
+
 def default_levels(encoder_depth: int, taps: int) -> list[int]:
     """Levels spread evenly over the encoder so that every block is used: ``round(k * depth /
     (T - 1))`` for the k-th of T taps (T = 1: the last level). The paper's 5 taps and 4 blocks:

@@ -41,6 +41,19 @@ def load_training_checkpoint(path: str | os.PathLike, map_location: Any = "cpu")
     return safe_load(local_checkpoint_path(path), map_location=map_location)
 
 
+def check_training_checkpoint(ckpt: dict[str, Any], path: str | os.PathLike) -> None:
+    """Refuse a checkpoint Lightning cannot resume from (an inference checkpoint of ``gcut3r
+    export``, an official CUT3R file): it has no ``pytorch-lightning_version`` / ``state_dict``."""
+    if "pytorch-lightning_version" in ckpt and isinstance(ckpt.get("state_dict"), dict):
+        return
+    raise CheckpointError(
+        f"--ckpt_path {str(path)!r} is not a training checkpoint (it has no Lightning trainer state: it is an "
+        "inference or official checkpoint); --ckpt_path resumes a `gcut3r fit` run from its .ckpt files. To start "
+        "training from these weights, set model.init_args.init_checkpoint to the file "
+        f"(--model.init_args.init_checkpoint={path})"
+    )
+
+
 class AtomicCheckpointIO(TorchCheckpointIO):
     """Local checkpoints are written to ``<name>.tmp`` and renamed with ``os.replace`` (atomic on
     POSIX), so a killed run keeps the previous complete file. Remote paths (``s3://`` ...) use

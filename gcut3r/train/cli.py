@@ -12,7 +12,7 @@ from typing import Any, NoReturn
 import lightning.pytorch as pl
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
-from gcut3r.train.checkpoint_io import SPECIAL_CKPT_PATHS, load_training_checkpoint
+from gcut3r.train.checkpoint_io import SPECIAL_CKPT_PATHS, check_training_checkpoint, load_training_checkpoint
 from gcut3r.train.module import GCUT3RModule
 
 
@@ -93,7 +93,8 @@ class GCUT3RCLI(LightningCLI):
         ckpt_path = self.config.get(sub, {}).get("ckpt_path") if sub else None
         if not ckpt_path or str(ckpt_path) in SPECIAL_CKPT_PATHS:
             return
-        load_training_checkpoint(ckpt_path)  # refuses URLs and any pickle outside the allow-list
+        ckpt = load_training_checkpoint(ckpt_path)  # refuses URLs and any pickle outside the allow-list
+        check_training_checkpoint(ckpt, ckpt_path)
 
     def _parse_ckpt_path(self) -> None:
         # LightningCLI reads the checkpoint's hyper-parameters here, before instantiating anything:

@@ -84,22 +84,26 @@ def _merge(base: dict, over: Mapping) -> dict:
     return out
 
 
-def read_recipe(configs: Sequence[str | Path]) -> dict:
+def read_recipe(configs: Sequence[str | Path], files: list[Path] | None = None) -> dict:
     """The recipes merged in order (later keys override), with a guidance file named by path
-    (``guidance: guidance/paper.yaml``) read relative to the recipe that names it."""
+    (``guidance: guidance/paper.yaml``) read relative to the recipe that names it; every file read
+    is appended to ``files`` when given (the inputs an output must not replace)."""
     from gcut3r.recipes import resolve_recipe
 
     merged: dict = {}
+    read = files if files is not None else []
     for config in configs:
         path = Path(resolve_recipe(config))
         if not path.is_file():
             raise ConfigError(f"--config {config}: no such recipe file")
+        read.append(path)
         data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
         guidance = ((data.get("model") or {}).get("init_args") or {}).get("guidance")
         if isinstance(guidance, str):
             file = (path.parent / guidance) if not Path(guidance).is_absolute() else Path(guidance)
             if not file.is_file():
                 raise ConfigError(f"{path}: guidance file {guidance} not found (relative to the recipe)")
+            read.append(file)
             data["model"]["init_args"]["guidance"] = yaml.safe_load(file.read_text(encoding="utf-8"))
         merged = _merge(merged, data)
     return merged
@@ -145,7 +149,7 @@ def _preset_of(init_args: Mapping, preset: str | None) -> str:
                 f"the recipe starts from {ckpt}, which is not here: pass --preset (e.g. cut3r_512_dpt) "
                 "for the architecture to plan"
             )
-        config = config_from_checkpoint(safe_load(ckpt))
+        config = config_from_checkpoint(safe_load(ckpt), ckpt)
         for name in list_presets():
             if get_preset(name) == config:
                 return name
@@ -167,10 +171,11 @@ def resolve_setup(
     model = (recipe.get("model") or {}).get("init_args") or {}
     data = (recipe.get("data") or {}).get("init_args") or {}
     trainer = recipe.get("trainer") or {}
+    origin = "--size"
     if size is None:
         resolutions = data.get("resolutions") or [[512, 384]]
         w, h = max(resolutions, key=lambda r: r[0] * r[1])  # (W, H) as the datamodule writes them
-        size = (int(h), int(w))
+        size, origin = (int(h), int(w)), "the recipe's data.init_args.resolutions"
     devices = trainer.get("devices", 1)
     devices = len(devices) if isinstance(devices, list) else (1 if devices in ("auto", None) else int(devices))
     setup = Setup(
@@ -185,11 +190,29 @@ def resolve_setup(
         world_size=int(world_size if world_size is not None else devices * int(trainer.get("num_nodes", 1))),
         mode=str(model.get("mode", "batched")),
     )
-    if setup.views < 2 or setup.batch < 1:
-        raise ConfigError(f"need views >= 2 and batch >= 1, got views {setup.views}, batch {setup.batch}")
+    check_size(setup.size, setup.preset, origin)
+    if setup.views < 2 or setup.batch < 1 or setup.world_size < 1:
+        raise ConfigError(
+            f"need views >= 2, batch >= 1 and world size >= 1, got views {setup.views}, batch {setup.batch}, "
+            f"world size {setup.world_size}"
+        )
     if setup.precision not in ("32-true", "32", "bf16-mixed", "16-mixed"):
         raise ConfigError(f"precision {setup.precision!r}: the plan knows 32-true, bf16-mixed and 16-mixed")
     return setup
+
+
+def check_size(size: tuple[int, int], preset: str, origin: str = "--size") -> None:
+    """``size`` (H, W) must be positive multiples of ``preset``'s patch size (what the model
+    accepts); ``origin`` names where it came from in the one-line error."""
+    from gcut3r.backbone.config import get_preset
+
+    patch = get_preset(preset).patch_size
+    h, w = size
+    if h <= 0 or w <= 0 or h % patch or w % patch:
+        raise ConfigError(
+            f"{origin} {h}x{w} (HxW): height and width must be positive multiples of {patch} (the patch size of "
+            f"{preset}), e.g. 384x512"
+        )
 
 
 # ------------------------------------------------------------------------------------- measure
