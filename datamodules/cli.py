@@ -30,7 +30,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=int, default=1)
     c.add_argument("--max-clips", type=int, default=None)
     c.add_argument("--depth-format", choices=["png16", "npy"], default=None)
-    c.add_argument("--overwrite", action="store_true", help="replace another conversion's shards in --out")
+    c.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another conversion's shards in --out (only the shards its index names are removed)",
+    )
+    c.add_argument(
+        "--verify",
+        action="store_true",
+        help="when resuming, compare the SHA-256 of every input file too (not only sizes and mtimes)",
+    )
     s = sub.add_parser("synthetic", help="render procedural scenes into shards")
     s.add_argument("--out", required=True)
     s.add_argument("--clips", type=int, default=256)
@@ -40,10 +49,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--samples-per-shard", type=int, default=32)
     s.add_argument("--workers", type=int, default=1)
-    s.add_argument("--overwrite", action="store_true", help="replace other shards in --out")
+    s.add_argument(
+        "--overwrite", action="store_true", help="replace another conversion's shards in --out (only indexed ones)"
+    )
     i = sub.add_parser("info", help="print a shard directory's index (and check it with --verify)")
     i.add_argument("dir")
-    i.add_argument("--verify", action="store_true", help="check every listed shard: present, size, SHA-256")
+    i.add_argument(
+        "--verify",
+        action="store_true",
+        help="check every listed shard: present, size, SHA-256, uncompressed, member sizes",
+    )
     return parser
 
 
@@ -55,7 +70,7 @@ def main(argv: Sequence[str]) -> int:
         index = convert(
             args.dataset, args.root, args.out, split=args.split, clip_length=args.clip_length, frame_step=args.frame_step,
             samples_per_shard=args.samples_per_shard, workers=args.workers, max_clips=args.max_clips, depth_format=args.depth_format,
-            overwrite=args.overwrite,
+            overwrite=args.overwrite, verify=args.verify,
         )  # fmt: skip
     elif args.verb == "synthetic":
         from datamodules.synthetic.shards import write_synthetic_shards
@@ -80,7 +95,9 @@ def main(argv: Sequence[str]) -> int:
                 print(f"{args.dir}: {problem}")
             if problems:
                 return 2
-            print(f"{args.dir}: {len(index['shards'])} shards match index.json (presence, size, SHA-256)")
+            print(
+                f"{args.dir}: {len(index['shards'])} shards match index.json (presence, size, SHA-256, plain tar, member sizes)"
+            )
     print(
         json.dumps({k: v for k, v in index.items() if k != "shards"} | {"num_shards": len(index["shards"])}, indent=1)
     )

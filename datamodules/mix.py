@@ -37,12 +37,12 @@ import braceexpand
 import lightning.pytorch as pl
 import numpy as np
 import torch
-import webdataset as wds
 from torch.utils.data import DataLoader, IterableDataset, default_collate, get_worker_info
 
 from datamodules.augment import RESOLUTIONS_512, JitterParams, crop_resize
 from datamodules.sampling import ViewSampling, draw_views, policy_for
 from datamodules.shards.format import ClipData, SampleError, open_clip
+from datamodules.shards.reader import iter_samples
 from datamodules.shards.writer import read_index, verify_index
 from datamodules.views import make_views
 from gcut3r.errors import ConfigError, InputError, MissingFileError
@@ -160,14 +160,12 @@ class _Counter:
         if len(self.reasons) < 3:
             self.reasons.append(f"{type(exn).__name__}: {exn}")
 
-    def handler(self, exn: Exception) -> bool:
-        self.skip(exn)
-        return True  # continue
-
 
 def _samples(urls: list[str], counter: _Counter) -> Iterator[dict[str, bytes]]:
-    """Raw samples of the given shards in order, skipping unreadable parts."""
-    return wds.tarfile_to_samples(handler=counter.handler)(iter([{"url": u} for u in urls]))
+    """Raw samples of the given shards in order (:func:`~datamodules.shards.reader.iter_samples`:
+    compressed shards and oversized members are refused), skipping and counting unreadable parts."""
+    for url in urls:
+        yield from iter_samples(url, counter.skip)
 
 
 def _decode(sample: dict[str, bytes], counter: _Counter) -> ClipData | None:

@@ -13,6 +13,10 @@ Depth convention of :meth:`Converter.load_frame`: planar z-depth, 0 = invalid, n
 from __future__ import annotations
 
 import math
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -47,6 +51,44 @@ def list_converters() -> list[str]:
     return sorted(_REGISTRY)
 
 
+_READS: list[set[str]] = []  # the sets being filled (innermost last)
+
+
+def _audit(event: str, args: tuple) -> None:
+    """Python's ``open`` audit event (``open()``, ``os.open``, ``Path.read_bytes``, ``np.load``...):
+    files opened for reading go into the innermost set of :func:`recording`."""
+    if event != "open" or not _READS or len(args) != 3:
+        return
+    path, mode, flags = args
+    if not isinstance(path, (str, bytes, os.PathLike)):
+        return
+    reading = (flags & (os.O_WRONLY | os.O_RDWR)) == 0 if isinstance(flags, int) else "r" in str(mode)
+    if reading and (mode is None or "+" not in str(mode)):
+        _READS[-1].add(os.path.abspath(os.fsdecode(path)))
+
+
+@contextmanager
+def recording() -> Iterator[set[str]]:
+    """The absolute paths of the files opened for reading meanwhile (Python's ``open`` audit event,
+    and :func:`note_read` for files opened by C libraries, e.g. HDF5): the inputs of a clip that
+    the conversion fingerprint records (``datamodules/convert.py``)."""
+    if not getattr(_audit, "installed", False):
+        sys.addaudithook(_audit)  # once per process; idle (one comparison) when nothing records
+        _audit.installed = True
+    found: set[str] = set()
+    _READS.append(found)
+    try:
+        yield found
+    finally:
+        _READS.pop()
+
+
+def note_read(path: str | Path) -> None:
+    """Record a file that a C library opens (invisible to the audit event) in :func:`recording`."""
+    if _READS:
+        _READS[-1].add(os.path.abspath(os.fspath(path)))
+
+
 @dataclass
 class ClipRef:
     """A clip before loading: its scene, its frame identifiers and a dataset-unique name."""
@@ -75,6 +117,8 @@ class Converter:
     max_interval: ClassVar[int] = 8
     depth_format: ClassVar[str] = "png16"
     min_frames: ClassVar[int] = 4
+    #: Its clips come from files under ``root`` (recorded for the conversion fingerprint).
+    reads_files: ClassVar[bool] = True
 
     def __init__(
         self, root: str | Path, split: str = "train", clip_length: int | None = None, frame_step: int | None = None

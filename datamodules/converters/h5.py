@@ -32,6 +32,9 @@ def open_h5(path: str | Path, what: str) -> Any:
         raise ConfigError(
             f"{path} ({what}) is an HDF5 file and reading it needs h5py, which is not installed: {INSTALL}"
         ) from err
+    from datamodules.converters.base import note_read
+
+    note_read(path)  # HDF5 opens the file in C: recorded for the conversion fingerprint
     try:
         return h5py.File(path, "r")
     except OSError as err:

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
+import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -16,12 +18,19 @@ import numpy as np
 import torch
 
 from gcut3r.errors import ConfigError, InputError
-from gcut3r.geometry.validity import first_problem, intrinsics_problems, pose_problems
-from gcut3r.io.images import check_encoded, encoded_size
+from gcut3r.geometry.validity import MAX_TRANSLATION, first_problem, intrinsics_problems, pose_problems
+from gcut3r.io.images import check_encoded, decode_image, encoded_size
 
 FORMAT = "gcut3r-shards"
 VERSION = 1
 PNG16_MAX = 65535
+#: The largest ``meta.json`` (JSON becomes Python objects several times its size): 16 MiB, room
+#: for the frame names of ~500,000 frames.
+MAX_META_BYTES = 16 << 20
+#: The largest depth (units of the clip) a shard holds: the camera-centre limit of the pose rules.
+MAX_DEPTH = MAX_TRANSLATION
+#: ``depth_scale`` (units per 16-bit PNG step) of a shard: from a nanometre step to MAX_DEPTH / 65535.
+DEPTH_SCALE_RANGE = (1e-9, MAX_DEPTH / PNG16_MAX)
 
 
 @dataclass
@@ -110,12 +119,13 @@ def _png16(depth: np.ndarray, scale: float) -> bytes:
 
 
 def depth_scale_for(depth: list[np.ndarray], metric: bool = True) -> float:
-    """Units per PNG step: for metric clips 1 mm while the depth fits (<= 65.535 m); otherwise
-    (longer ranges, or SfM units of any size) the clip's maximum depth / 65535."""
+    """Units per PNG step: for metric clips 1 mm while the depth fits (<= 65.535 m), and for clips
+    without any valid depth; otherwise (longer ranges, or SfM units of any size) the clip's maximum
+    depth / 65535, at least the smallest step of :data:`DEPTH_SCALE_RANGE`."""
     top = max((float(d[d > 0].max()) if (d > 0).any() else 0.0) for d in depth)
-    if metric and top <= PNG16_MAX * 1e-3:
+    if top == 0 or (metric and top <= PNG16_MAX * 1e-3):
         return 1e-3
-    return max(top, 1e-12) / PNG16_MAX
+    return max(top / PNG16_MAX, DEPTH_SCALE_RANGE[0])
 
 
 def encode_clip(clip: ClipData, depth_format: str = "png16", jpeg_quality: int = 95) -> dict[str, bytes | str]:
@@ -132,7 +142,15 @@ def encode_clip(clip: ClipData, depth_format: str = "png16", jpeg_quality: int =
         [d.shape[:2] for d in clip.depth],
         f"{clip.dataset} clip {clip.clip}",
     )
-    scale = depth_scale_for(clip.depth, clip.is_metric) if depth_format == "png16" else None
+    where = f"{clip.dataset} clip {clip.clip}"
+    depth = [np.nan_to_num(np.asarray(d, np.float32), nan=0.0, posinf=0.0, neginf=0.0) for d in clip.depth]
+    scale = depth_scale_for(depth, clip.is_metric) if depth_format == "png16" else None
+    if scale is not None:
+        check_depth_scale(scale, f"{where} (its depths reach {scale * PNG16_MAX:.3g})")
+    for i, d in enumerate(depth):
+        check_depth_range(d, f"{where}: frame {i}")
+    if clip.overlap is not None:
+        check_overlap(clip.overlap, n, where)
     meta = {
         "format": FORMAT,
         "version": VERSION,
@@ -164,8 +182,7 @@ def encode_clip(clip: ClipData, depth_format: str = "png16", jpeg_quality: int =
         )
         assert ok
         out[f"f{i:03d}.jpg"] = jpg.tobytes()
-        d = np.nan_to_num(np.asarray(clip.depth[i], np.float32), nan=0.0, posinf=0.0, neginf=0.0)
-        d = np.where(d > 0, d, 0).astype(np.float32)
+        d = np.where(depth[i] > 0, depth[i], 0).astype(np.float32)
         if depth_format == "png16":
             out[f"f{i:03d}.depth.png"] = _png16(d, scale)
         else:
@@ -197,18 +214,25 @@ class LazyFrames(Sequence[np.ndarray]):
         return self._decode(j)
 
 
-def _npy_shape(data: bytes, what: str) -> tuple[int, ...]:
-    """The shape in a ``.npy`` header (the array is not read), refusing object arrays."""
-    buf = io.BytesIO(data)
+def _npy_header(f, what: str) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype from a ``.npy`` header (the array is not read); only numeric arrays of at
+    most 8 bytes per element (no objects, strings or void records)."""
     try:
-        version = np.lib.format.read_magic(buf)
+        version = np.lib.format.read_magic(f)
         read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-        shape, _, dtype = read(buf)
-    except (ValueError, OSError) as err:
+        shape, _, dtype = read(f)
+    except (ValueError, OSError, EOFError) as err:
         raise SampleError(f"{what} is not a .npy array ({err})") from None
     if dtype.hasobject:
         raise SampleError(f"{what} holds Python objects (refused)")
-    return tuple(shape)
+    if dtype.kind not in "fiu" or dtype.itemsize > 8:
+        raise SampleError(f"{what} has dtype {dtype}, not numbers")
+    return tuple(shape), dtype
+
+
+def _npy_shape(data: bytes, what: str) -> tuple[int, ...]:
+    """The shape in a ``.npy`` header (the array is not read), refusing non-numeric arrays."""
+    return _npy_header(io.BytesIO(data), what)[0]
 
 
 def _header(data: bytes, what: str) -> tuple[int, int] | None:
@@ -221,53 +245,129 @@ def _header(data: bytes, what: str) -> tuple[int, int] | None:
     return None if size is None else (size[1], size[0])
 
 
-def _imdecode(data: bytes, flags: int) -> np.ndarray | None:
+def _imdecode(data: bytes, flags: int, what: str) -> np.ndarray | None:
+    """Decoded pixels (None when they do not decode); a corrupt JPEG is a :class:`SampleError`."""
     try:
-        return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-    except cv2.error:
-        return None
+        return decode_image(data, flags, what)
+    except InputError as err:
+        raise SampleError(str(err)) from None
 
 
-def open_clip(sample: dict[str, bytes]) -> ClipData:
-    """A clip whose frames decode on access (:class:`LazyFrames`), with every check that needs no
-    pixels done now: ``meta.json`` is a JSON object of this format, the arrays of ``cams.npz``
-    (never unpickled) fit ``num_frames`` >= 1, every frame's image and depth members are there,
-    PNG / JPEG members are within the pixel limit and not truncated, depth and sky masks have the
-    image's size (from the headers) and every K and pose obeys the camera rules (:func:`check_cameras`).
-
-    Indexing ``images`` / ``depth`` / ``sky`` decodes that frame and raises :class:`SampleError` when
-    its pixels do not decode to the size of its header.
+def check_depth_scale(value: object, where: str) -> float:
+    """``value`` as a depth scale: a finite number within :data:`DEPTH_SCALE_RANGE`.
 
     Raises:
-        SampleError: the first problem, naming the sample (readers skip and count it).
+        SampleError: naming ``where`` and the range.
     """
-    key = sample.get("__key__")
-    try:
-        meta = json.loads(sample["meta.json"])
-        cams = np.load(io.BytesIO(sample["cams.npz"]), allow_pickle=False)
-    except KeyError as err:
-        raise SampleError(f"sample {key!r} lacks {err}") from None
-    except (ValueError, OSError) as err:  # not JSON, not an npz (e.g. a pickle)
-        raise SampleError(f"sample {key!r}: unreadable meta.json / cams.npz ({type(err).__name__}: {err})") from None
+    lo, hi = DEPTH_SCALE_RANGE
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not number or not math.isfinite(value) or not lo <= value <= hi:
+        raise SampleError(
+            f"{where}: depth_scale {value!r} is not a number in [{lo:g}, {hi:.4g}] (units per 16-bit depth step)"
+        )
+    return float(value)
+
+
+def check_depth_range(depth: np.ndarray, where: str) -> None:
+    """Finite depths must be <= :data:`MAX_DEPTH` (NaN, inf and values <= 0 mean "invalid")."""
+    finite = depth[np.isfinite(depth)]
+    top = float(finite.max()) if finite.size else 0.0
+    if top > MAX_DEPTH:
+        raise SampleError(f"{where} depth reaches {top:.3g}, beyond the limit of {MAX_DEPTH:.0e} units")
+
+
+def _meta_fields(meta: object, key: object) -> dict:
+    """The fields of ``meta.json``, each checked for its type and range.
+
+    Raises:
+        SampleError: the first bad field, by name.
+    """
     if not isinstance(meta, dict):
         raise SampleError(f"sample {key!r}: meta.json is not a JSON object")
-    if meta.get("format") != FORMAT or int(meta.get("version", -1)) > VERSION:
-        raise SampleError(
-            f"sample {key!r}: format {meta.get('format')} v{meta.get('version')} is not {FORMAT} <= v{VERSION}"
-        )
+    version = meta.get("version", -1)
+    if meta.get("format") != FORMAT or not _is_int(version) or version > VERSION:
+        raise SampleError(f"sample {key!r}: format {meta.get('format')} v{version} is not {FORMAT} <= v{VERSION}")
+    where = f"sample {key!r}: meta.json"
+    out = {"extra": meta.get("extra", {}), "max_stride": meta.get("max_stride", 1)}
+    for name, ok, rule in (
+        ("num_frames", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+        ("dataset", lambda v: isinstance(v, str), "a string"),
+        ("scene", lambda v: isinstance(v, str), "a string"),
+        ("clip", lambda v: isinstance(v, str), "a string"),
+        ("frame_ids", lambda v: isinstance(v, list) and all(isinstance(f, str) for f in v), "a list of strings"),
+        ("is_metric", lambda v: isinstance(v, bool), "true or false"),
+        ("is_video", lambda v: isinstance(v, bool), "true or false"),
+        ("depth_format", lambda v: v in ("png16", "npy"), "'png16' or 'npy'"),
+        ("max_stride", lambda v: _is_int(v) and v >= 1, "an integer >= 1"),
+        ("extra", lambda v: isinstance(v, dict), "a JSON object"),
+    ):
+        if name not in meta and name not in out:
+            raise SampleError(f"{where} lacks {name!r}")
+        value = meta.get(name, out.get(name))
+        if not ok(value):
+            raise SampleError(f"{where} field {name} is {value!r}, not {rule}")
+        out[name] = value
+    if len(out["frame_ids"]) != out["num_frames"]:
+        raise SampleError(f"{where}: num_frames {out['num_frames']} with {len(out['frame_ids'])} frame ids")
+    if out["depth_format"] == "png16":
+        out["depth_scale"] = check_depth_scale(meta.get("depth_scale"), where)
+    return out
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _read_cams(data: bytes, n: int, key: object) -> dict[str, np.ndarray]:
+    """``cams.npz``'s arrays (never unpickled): intrinsics (n, 3, 3), c2w (n, 4, 4) and an optional
+    overlap (n, n) of finite scores >= 0. Every member's ``.npy`` header is checked before
+    its array is read, so a small file cannot inflate past this layout.
+
+    Raises:
+        SampleError: naming the member and what is wrong.
+    """
+    shapes = {"intrinsics": (n, 3, 3), "c2w": (n, 4, 4), "overlap": (n, n)}
     try:
-        n = int(meta["num_frames"])
-        frame_ids = list(meta["frame_ids"])
-        intrinsics, c2w = cams["intrinsics"], cams["c2w"]
-        png16 = meta["depth_format"] == "png16"
-        scale = np.float32(meta["depth_scale"]) if png16 else None
-    except (KeyError, TypeError, ValueError) as err:
-        raise SampleError(f"sample {key!r}: meta.json / cams.npz lack {err}") from None
-    if n < 1 or len(frame_ids) != n:
-        raise SampleError(f"sample {key!r}: num_frames {n} with {len(frame_ids)} frame ids")
-    overlap = cams["overlap"] if "overlap" in cams.files else None
-    if overlap is not None and overlap.shape != (n, n):
-        raise SampleError(f"sample {key!r}: overlap {overlap.shape} does not fit {n} frames")
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            names = set(z.namelist())
+            out = {}
+            for name, shape in shapes.items():
+                member = f"{name}.npy"
+                if member not in names:
+                    if name == "overlap":
+                        continue
+                    raise SampleError(f"sample {key!r}: cams.npz lacks {name!r}")
+                what = f"sample {key!r}: cams.npz member {member}"
+                with z.open(member) as f:
+                    found, _ = _npy_header(f, what)
+                if found != shape:
+                    raise SampleError(f"{what} has shape {found}, not {shape} ({n} frames)")
+                with z.open(member) as f:
+                    out[name] = np.lib.format.read_array(f, allow_pickle=False)
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
+        raise SampleError(f"sample {key!r}: unreadable cams.npz ({type(err).__name__}: {err})") from None
+    if "overlap" in out:
+        check_overlap(out["overlap"], n, f"sample {key!r}: cams.npz")
+    return out
+
+
+def check_overlap(overlap: np.ndarray, n: int, where: str) -> None:
+    """Co-visibility scores: an (n, n) array of finite numbers >= 0 (the view sampler's walk
+    weights, normalised per row there; no upper bound, as a dataset's scores need not be fractions).
+
+    Raises:
+        SampleError: naming ``where``.
+    """
+    overlap = np.asarray(overlap)
+    if overlap.shape != (n, n) or overlap.dtype.kind not in "fiu":
+        raise SampleError(f"{where} overlap {overlap.shape} {overlap.dtype} is not ({n}, {n}) numbers")
+    if not (np.isfinite(overlap).all() and (overlap >= 0).all()):
+        raise SampleError(f"{where} overlap has values that are not finite scores >= 0")
+
+
+def _frame_sizes(sample: dict[str, bytes], key: object, n: int, png16: bool) -> list[tuple[int, int]]:
+    """Every frame's (H, W) from its image header, with its depth (and sky) members checked
+    against it; no pixels are decoded (but for images that are neither PNG nor JPEG)."""
     depth_member = "depth.png" if png16 else "depth.npy"
     sizes: list[tuple[int, int]] = []
     for i in range(n):
@@ -278,7 +378,7 @@ def open_clip(sample: dict[str, bytes]) -> ClipData:
             raise SampleError(f"sample {key!r} lacks {err}") from None
         size = _header(jpg, f"sample {key!r} frame {i} image")
         if size is None:  # not PNG / JPEG: the size needs the pixels
-            img = _imdecode(jpg, cv2.IMREAD_COLOR)
+            img = _imdecode(jpg, cv2.IMREAD_COLOR, f"{where} image")
             if img is None:
                 raise SampleError(f"{where} image does not decode")
             size = img.shape[:2]
@@ -294,56 +394,101 @@ def open_clip(sample: dict[str, bytes]) -> ClipData:
         if member in sample and _header(sample[member], f"sample {key!r} frame {i} sky") not in (size, None):
             raise SampleError(f"{where} sky mask does not have the image's size {tuple(size)}")
         sizes.append(tuple(size))
-    check_cameras(intrinsics, c2w, sizes, f"sample {key!r}")
+    return sizes
 
-    def image(i: int) -> np.ndarray:
-        img = _imdecode(sample[f"f{i:03d}.jpg"], cv2.IMREAD_COLOR)
-        if img is None or img.shape[:2] != sizes[i]:
-            raise SampleError(f"sample {key!r}: frame {i} image does not decode to its header's size {sizes[i]}")
+
+def open_clip(sample: dict[str, bytes]) -> ClipData:
+    """A clip whose frames decode on access (:class:`LazyFrames`), with every check that needs no
+    pixels done now: ``meta.json`` is a JSON object of this format whose every field has its type
+    and range (:func:`_meta_fields`: names are strings, ``frame_ids`` a list of ``num_frames`` >= 1
+    strings, flags booleans, ``depth_scale`` within :data:`DEPTH_SCALE_RANGE`, ``max_stride`` an
+    integer >= 1), the arrays of ``cams.npz`` (never unpickled, headers checked before reading) fit
+    ``num_frames`` and the overlap scores are finite and >= 0, every frame's image and depth
+    members are there, PNG / JPEG members are within the pixel limit and not truncated, depth and
+    sky masks have the image's size (from the headers) and every K and pose obeys the camera rules
+    (:func:`check_cameras`). Nothing of a sample reaches the view sampler unchecked.
+
+    Indexing ``images`` / ``depth`` / ``sky`` decodes that frame and raises :class:`SampleError` when
+    its pixels do not decode to the size of its header, a JPEG is corrupt (libjpeg's warnings) or
+    a depth exceeds :data:`MAX_DEPTH`.
+
+    Raises:
+        SampleError: the first problem, naming the sample (readers skip and count it).
+    """
+    key = sample.get("__key__")
+    try:
+        if len(sample["meta.json"]) > MAX_META_BYTES:
+            raise SampleError(f"sample {key!r}: meta.json has more than {MAX_META_BYTES:,} bytes")
+        meta = json.loads(sample["meta.json"])
+        cams_bytes = sample["cams.npz"]
+    except KeyError as err:
+        raise SampleError(f"sample {key!r} lacks {err}") from None
+    except (ValueError, TypeError) as err:  # not JSON (e.g. a pickle)
+        raise SampleError(f"sample {key!r}: unreadable meta.json ({type(err).__name__}: {err})") from None
+    m = _meta_fields(meta, key)
+    n, png16 = m["num_frames"], m["depth_format"] == "png16"
+    sizes = _frame_sizes(sample, key, n, png16)
+    cams = _read_cams(cams_bytes, n, key)
+    check_cameras(cams["intrinsics"], cams["c2w"], sizes, f"sample {key!r}")
+    any_sky = any(f"f{i:03d}.sky.png" in sample for i in range(n))
+    frames = _LazyDecoders(sample, key, sizes, np.float32(m["depth_scale"]) if png16 else None)
+    return ClipData(
+        dataset=m["dataset"],
+        scene=m["scene"],
+        clip=m["clip"],
+        images=LazyFrames(n, frames.image),
+        depth=LazyFrames(n, frames.depth),
+        intrinsics=cams["intrinsics"],
+        c2w=cams["c2w"],
+        frame_ids=list(m["frame_ids"]),
+        is_metric=m["is_metric"],
+        is_video=m["is_video"],
+        sky=LazyFrames(n, frames.sky) if any_sky else None,
+        overlap=cams.get("overlap"),
+        max_stride=m["max_stride"],
+        extra=m["extra"],
+    )
+
+
+class _LazyDecoders:
+    """The per-frame decoders of one opened sample (each checks the pixels against the header)."""
+
+    def __init__(self, sample: dict[str, bytes], key: object, sizes: list[tuple[int, int]], scale) -> None:
+        self.sample, self.key, self.sizes, self.scale = sample, key, sizes, scale
+
+    def image(self, i: int) -> np.ndarray:
+        where = f"sample {self.key!r}: frame {i} image"
+        img = _imdecode(self.sample[f"f{i:03d}.jpg"], cv2.IMREAD_COLOR, where)
+        if img is None or img.shape[:2] != self.sizes[i]:
+            raise SampleError(f"{where} does not decode to its header's size {self.sizes[i]}")
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
-    def depth(i: int) -> np.ndarray:
-        data = sample[f"f{i:03d}.{depth_member}"]
-        if png16:
-            raw = _imdecode(data, cv2.IMREAD_UNCHANGED)
+    def depth(self, i: int) -> np.ndarray:
+        where = f"sample {self.key!r}: frame {i}"
+        if self.scale is not None:
+            raw = _imdecode(self.sample[f"f{i:03d}.depth.png"], cv2.IMREAD_UNCHANGED, f"{where} depth")
             if raw is None or raw.dtype != np.uint16:
-                raise SampleError(f"sample {key!r}: frame {i} depth is not a 16-bit PNG")
-            d = raw.astype(np.float32) * scale
+                raise SampleError(f"{where} depth is not a 16-bit PNG")
+            d = raw.astype(np.float32) * self.scale
         else:
             try:
-                d = np.load(io.BytesIO(data), allow_pickle=False).astype(np.float32)
+                d = np.load(io.BytesIO(self.sample[f"f{i:03d}.depth.npy"]), allow_pickle=False).astype(np.float32)
             except (ValueError, OSError) as err:
-                raise SampleError(f"sample {key!r}: frame {i} depth: {err}") from None
-        if d.shape != sizes[i]:
-            raise SampleError(f"sample {key!r}: frame {i} depth {d.shape} is not the image's {sizes[i]}")
+                raise SampleError(f"{where} depth: {err}") from None
+            check_depth_range(d, where)
+        if d.shape != self.sizes[i]:
+            raise SampleError(f"{where} depth {d.shape} is not the image's {self.sizes[i]}")
         return d
 
-    def sky(i: int) -> np.ndarray:
+    def sky(self, i: int) -> np.ndarray:
         member = f"f{i:03d}.sky.png"
-        if member not in sample:
-            return np.zeros(sizes[i], dtype=bool)
-        mask = _imdecode(sample[member], cv2.IMREAD_GRAYSCALE)
-        if mask is None or mask.shape != sizes[i]:
-            raise SampleError(f"sample {key!r}: frame {i} sky mask does not decode to the image's size")
+        if member not in self.sample:
+            return np.zeros(self.sizes[i], dtype=bool)
+        where = f"sample {self.key!r}: frame {i} sky mask"
+        mask = _imdecode(self.sample[member], cv2.IMREAD_GRAYSCALE, where)
+        if mask is None or mask.shape != self.sizes[i]:
+            raise SampleError(f"{where} does not decode to the image's size")
         return mask > 127
-
-    any_sky = any(f"f{i:03d}.sky.png" in sample for i in range(n))
-    return ClipData(
-        dataset=meta["dataset"],
-        scene=meta["scene"],
-        clip=meta["clip"],
-        images=LazyFrames(n, image),
-        depth=LazyFrames(n, depth),
-        intrinsics=intrinsics,
-        c2w=c2w,
-        frame_ids=frame_ids,
-        is_metric=bool(meta["is_metric"]),
-        is_video=bool(meta["is_video"]),
-        sky=LazyFrames(n, sky) if any_sky else None,
-        overlap=overlap,
-        max_stride=int(meta.get("max_stride", 1)),
-        extra=meta.get("extra", {}),
-    )
 
 
 def decode_clip(sample: dict[str, bytes]) -> ClipData:

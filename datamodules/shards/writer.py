@@ -76,7 +76,11 @@ def read_index(directory: Path) -> dict | None:
 def verify_index(directory: Path, checksums: bool = False) -> list[str]:
     """Problems of a shard folder against its ``index.json`` (empty when none): entries that are
     not plain file names inside the folder (``../x.tar`` is refused), listed shards that are
-    missing or have another size, and with ``checksums`` another SHA-256."""
+    missing, have another size or are compressed, and with ``checksums`` another SHA-256 or a
+    member whose tar header declares more than the member size limit
+    (:func:`datamodules.shards.reader.shard_problems`)."""
+    from datamodules.shards.reader import shard_problems
+
     directory = Path(directory)
     index = read_index(directory)
     if index is None:
@@ -92,7 +96,10 @@ def verify_index(directory: Path, checksums: bool = False) -> list[str]:
             problems.append(f"{name} is listed but missing")
             continue
         size = path.stat().st_size
-        if entry.get("bytes") is not None and size != entry["bytes"]:
+        found = shard_problems(path, members=checksums)
+        if found:
+            problems += found
+        elif entry.get("bytes") is not None and size != entry["bytes"]:
             problems.append(f"{name} has {size} bytes, the index says {entry['bytes']} (damaged or replaced)")
         elif checksums and entry.get("sha256") and sha256_of(path) != entry["sha256"]:
             problems.append(f"{name} has another SHA-256 than the index records (damaged or replaced)")

@@ -27,6 +27,7 @@ class SyntheticScenes(Converter):
     is_metric = True
     is_video = True
     max_interval = 2
+    reads_files = False
 
     def __init__(
         self,

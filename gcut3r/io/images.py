@@ -7,13 +7,19 @@ Depth is returned as (H, W) float32 metres along the camera z axis with 0 where 
 Before decoding, PNG and JPEG files are checked from their bytes: the header's size against
 :data:`MAX_IMAGE_PIXELS` (a file that claims more is refused, not decoded: a small file can claim a
 huge image), and the end of the file (a truncated PNG or JPEG would otherwise decode with grey
-rows).
+rows). JPEG pixels are decoded by :func:`decode_image`, which refuses a JPEG that libjpeg reports
+as corrupt (damaged scan data behind an intact end marker decodes with grey or garbled blocks).
 """
 
 from __future__ import annotations
 
+import os
 import struct
+import sys
+import tempfile
+import threading
 from pathlib import Path
+from typing import IO
 
 import cv2
 import numpy as np
@@ -85,16 +91,83 @@ def _read_bytes(path: str | Path, what: str) -> bytes:
     return data
 
 
-def _decode(data: bytes, flags: int) -> np.ndarray | None:
+#: What libjpeg prints (to the process's stderr) when it decodes a damaged file and goes on
+#: (its "warnings": JWRN_HIT_MARKER, JWRN_EXTRANEOUS_DATA, JWRN_HUFF_BAD_CODE, JWRN_MUST_RESYNC,
+#: JWRN_ARITH_BAD_CODE, JWRN_JPEG_EOF, JWRN_NOT_SEQUENTIAL, JWRN_BOGUS_PROGRESSION).
+_LIBJPEG_CORRUPT = (
+    b"Corrupt JPEG data",
+    b"Premature end of JPEG file",
+    b"Invalid SOS parameters",
+    b"Inconsistent progression sequence",
+)
+_STDERR_LOCK = threading.Lock()
+#: One reusable temporary file per process, by pid: a forked loader worker must not share its
+#: parent's file (and so its offset) with its siblings.
+_capture: dict[int, IO[bytes]] = {}
+# no fork while descriptor 2 is redirected (the child would keep it so) or the lock is held
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(
+        before=_STDERR_LOCK.acquire, after_in_parent=_STDERR_LOCK.release, after_in_child=_STDERR_LOCK.release
+    )
+
+
+def _imdecode_with_stderr(buf: np.ndarray, flags: int) -> tuple[np.ndarray | None, bytes]:
+    """``cv2.imdecode`` with file descriptor 2 sent to a temporary file meanwhile: (image, what
+    libjpeg printed). Whatever else was written to the descriptor then is passed on to stderr."""
+    with _STDERR_LOCK:
+        pid = os.getpid()
+        if pid not in _capture:
+            _capture.clear()  # a forked child drops its parent's (the parent keeps it open)
+            _capture[pid] = tempfile.TemporaryFile()  # noqa: SIM115 (kept open, reused)
+        tmp = _capture[pid]
+        tmp.seek(0)
+        tmp.truncate()
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                img = cv2.imdecode(buf, flags)
+            finally:
+                os.dup2(saved, 2)
+        finally:
+            os.close(saved)
+        tmp.seek(0)
+        printed = tmp.read()
+    other = b"".join(line for line in printed.splitlines(True) if not line.startswith(_LIBJPEG_CORRUPT))
+    if other:
+        os.write(2, other)
+    return img, printed
+
+
+def decode_image(data: bytes, flags: int, what: str) -> np.ndarray | None:
+    """``cv2.imdecode`` of image bytes (None when they do not decode); a JPEG that libjpeg reports
+    as corrupt while decoding is refused: libjpeg's warnings are read from the process's stderr
+    (file descriptor 2), which is redirected for the call (a lock keeps threads apart).
+
+    Raises:
+        InputError: a corrupt JPEG, naming ``what`` and libjpeg's message.
+    """
+    buf = np.frombuffer(data, np.uint8)
     try:
-        return cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+        if data[:2] != b"\xff\xd8":
+            return cv2.imdecode(buf, flags)
+        try:
+            img, printed = _imdecode_with_stderr(buf, flags)
+        except OSError:  # no usable descriptor 2 (a closed stderr): decode unchecked
+            return cv2.imdecode(buf, flags)
     except cv2.error:
         return None
+    for line in printed.splitlines():
+        if line.startswith(_LIBJPEG_CORRUPT):
+            message = line.decode("utf-8", "replace").strip()
+            raise InputError(f"{what} is a corrupt JPEG (libjpeg: {message}); the file is damaged")
+    return img
 
 
 def read_rgb(path: str | Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB of an image file (any format OpenCV reads; PNG and JPEG checked first)."""
-    bgr = _decode(_read_bytes(path, "image"), cv2.IMREAD_COLOR)
+    bgr = decode_image(_read_bytes(path, "image"), cv2.IMREAD_COLOR, f"image {path}")
     if bgr is None:
         raise InputError(f"cannot read image {path} (empty, damaged or not an image)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -111,7 +184,7 @@ def read_alpha(path: str | Path, threshold: int = 128) -> np.ndarray | None:
         raise InputError(f"cannot read image {path}: {err}") from err
     if head[:8] != _PNG or len(head) < 26 or head[25] not in (4, 6):
         return None
-    raw = _decode(_read_bytes(path, "image"), cv2.IMREAD_UNCHANGED)
+    raw = decode_image(_read_bytes(path, "image"), cv2.IMREAD_UNCHANGED, f"image {path}")
     if raw is None or raw.ndim != 3 or raw.shape[2] not in (2, 4):
         return None
     alpha = raw[..., -1]
@@ -121,7 +194,7 @@ def read_alpha(path: str | Path, threshold: int = 128) -> np.ndarray | None:
 
 def read_mask(path: str | Path, threshold: int = 127) -> np.ndarray:
     """(H, W) bool of a grey-level mask image: pixel >= ``threshold``."""
-    m = _decode(_read_bytes(path, "mask"), cv2.IMREAD_GRAYSCALE)
+    m = decode_image(_read_bytes(path, "mask"), cv2.IMREAD_GRAYSCALE, f"mask {path}")
     if m is None:
         raise InputError(f"cannot read mask {path}")
     return m >= threshold
@@ -151,7 +224,7 @@ def read_depth_png(
         invalid_value: A raw value meaning "no measurement" (e.g. 65535), set to 0.
         min_valid, max_valid: Metres below / above which a pixel counts as invalid (0).
     """
-    raw = _decode(_read_bytes(path, "depth image"), cv2.IMREAD_UNCHANGED)
+    raw = decode_image(_read_bytes(path, "depth image"), cv2.IMREAD_UNCHANGED, f"depth image {path}")
     if raw is None:
         raise InputError(f"cannot read depth image {path}")
     if raw.ndim != 2 or raw.dtype != np.uint16:
