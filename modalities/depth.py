@@ -45,6 +45,7 @@ from gcut3r.guidance.modality import Modality, Prior, PriorContext, PriorTrack
 from gcut3r.guidance.registry import register_modality
 from gcut3r.io.frames import FrameTable
 from gcut3r.io.images import DEPTH_SUFFIXES, image_size, read_depth
+from gcut3r.options import checked_number
 
 DepthScale = Literal["log", "linear", "frame_max"]
 
@@ -270,14 +271,14 @@ class DepthModality(Modality):
             raise InputError(f"depth options {unknown} are unknown; use {sorted(self.file_options)}")
         if path is None:
             raise InputError("the depth prior needs a folder of depth maps named like the images")
-        try:
-            scale = float(options.get("scale", 1e-3))
-        except ValueError as err:
-            raise InputError(f"depth scale must be a number (metres per unit), got {options['scale']!r}") from err
-        if not (math.isfinite(scale) and scale > 0):
-            raise InputError(
-                f"depth scale must be a finite number > 0 (metres per unit, e.g. 0.001 for mm), got {scale}"
-            )
+        scale = checked_number(
+            options.get("scale", 1e-3),
+            "depth scale",
+            0,
+            low_open=True,
+            unit="(metres per unit, e.g. 0.001 for mm)",
+            error=InputError,
+        )
         files = match_files(path, frames)
 
         def load(file: Path) -> Prior:

@@ -45,7 +45,7 @@ from torch import Tensor
 
 from gcut3r.errors import ConfigError, InputError
 from gcut3r.geometry import camera_rays, random_rotation, relative_pose, rotate, unit
-from gcut3r.geometry.validity import first_problem, pose_problems
+from gcut3r.geometry.validity import MAX_TRANSLATION, MAX_WORLD_TRANSLATION, first_problem, pose_problems
 from gcut3r.guidance.checks import require_tensor
 from gcut3r.guidance.errors import PriorError
 from gcut3r.guidance.modality import Modality, Prior, PriorContext, PriorTrack, fill_absent
@@ -53,6 +53,7 @@ from gcut3r.guidance.registry import register_modality
 from gcut3r.io.frames import FrameTable
 from gcut3r.io.tables import is_nan_row, match_timestamps, one_per_frame, read_rows, row_width
 from gcut3r.io.tum import tum_row_to_c2w
+from gcut3r.options import checked_number
 
 RotationEncoding = Literal["canonical_rays", "none"]
 
@@ -65,12 +66,16 @@ MAX_RELATIVE_TRANSLATION = 1e3
 
 def check_pose(c2w: Tensor, present: Tensor, prefix: str) -> None:
     """c2w (B, 4, 4): the rules of :func:`gcut3r.geometry.validity.pose_problems` (finite, last row
-    (0, 0, 0, 1), a rotation, a bounded translation), for the present samples."""
-    found = first_problem(pose_problems(c2w), present)
+    (0, 0, 0, 1), a rotation, a bounded translation: ``MAX_WORLD_TRANSLATION`` for float64 poses,
+    which keep their precision far from the origin, ``MAX_TRANSLATION`` otherwise), for the
+    present samples."""
+    wide = c2w.dtype == torch.float64
+    found = first_problem(pose_problems(c2w, MAX_WORLD_TRANSLATION if wide else MAX_TRANSLATION), present)
     if found is not None:
         reason, samples = found
+        hint = "" if wide else " (float64 poses may lie up to 1e8 m from the origin)"
         raise PriorError(
-            f"{prefix}: 'camera_pose' {reason} (samples {samples}); pass camera-to-world rigid transforms "
+            f"{prefix}: 'camera_pose' {reason}{hint} (samples {samples}); pass camera-to-world rigid transforms "
             "(OpenCV axes, metres)"
         )
 
@@ -292,10 +297,9 @@ class PoseModality(Modality):
             raise InputError(f"pose options {unknown} are unknown; use {sorted(self.file_options)}")
         if path is None:
             raise InputError("the pose prior needs a file (TUM, or one 4x4 / 3x4 pose per line)")
-        try:
-            max_diff = float(options.get("max_time_diff", 0.02))
-        except ValueError as err:
-            raise InputError(f"max_time_diff must be a number of seconds, got {options['max_time_diff']!r}") from err
+        max_diff = checked_number(
+            options.get("max_time_diff", 0.02), "max_time_diff", 0, unit="seconds", error=InputError
+        )
         convention, axes = options.get("convention", "c2w"), options.get("axes", "opencv")
         if convention not in ("c2w", "w2c") or axes not in ("opencv", "opengl"):
             raise InputError(

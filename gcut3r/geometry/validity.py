@@ -12,7 +12,9 @@ Limits (documented in ``docs/security.md``):
   the image, [-0.5, W - 0.5] x [-0.5, H - 0.5] (pixel centres at integer coordinates);
 * poses: finite; last row (0, 0, 0, 1); rotation orthonormal with det +1 within
   ``ROTATION_TOLERANCE``; the translation at most ``MAX_TRANSLATION`` metres from the world origin
-  (float32 keeps ~4 cm of precision at 5e5 m; world frames further out should be re-centred).
+  (float32 keeps ~6 cm of precision at 1e6 m: shards, converters and float32 tensors), or at most
+  ``MAX_WORLD_TRANSLATION`` for float64 poses (prior files are read in float64, so UTM or ECEF
+  world frames, whose coordinates reach 1e7 m, keep sub-micrometre precision).
 """
 
 from __future__ import annotations
@@ -24,8 +26,11 @@ from torch import Tensor
 MIN_FOCAL, MAX_FOCAL = 0.05, 50.0
 #: Tolerance on |R^T R - I| (max entry) and |det R - 1| for camera-to-world rotations.
 ROTATION_TOLERANCE = 1e-3
-#: Largest accepted camera-centre coordinate in metres.
+#: Largest accepted camera-centre coordinate in metres (poses stored or given in float32).
 MAX_TRANSLATION = 1e6
+#: Largest accepted camera-centre coordinate of float64 poses (Earth-scale: UTM northings reach
+#: 1e7 m, ECEF coordinates 6.4e6 m).
+MAX_WORLD_TRANSLATION = 1e8
 
 
 def intrinsics_problems(K: Tensor, size: tuple[int, int]) -> list[tuple[Tensor, str]]:
@@ -55,8 +60,9 @@ def intrinsics_problems(K: Tensor, size: tuple[int, int]) -> list[tuple[Tensor, 
     return out
 
 
-def pose_problems(c2w: Tensor) -> list[tuple[Tensor, str]]:
-    """Rules broken by camera-to-world poses c2w (B, 4, 4)."""
+def pose_problems(c2w: Tensor, max_translation: float = MAX_TRANSLATION) -> list[tuple[Tensor, str]]:
+    """Rules broken by camera-to-world poses c2w (B, 4, 4); camera centres at most
+    ``max_translation`` metres from the world origin per axis."""
     out = []
     finite = torch.isfinite(c2w).flatten(1).all(dim=1)
     out.append((~finite, "has NaN/inf values"))
@@ -69,8 +75,8 @@ def pose_problems(c2w: Tensor) -> list[tuple[Tensor, str]]:
     det = torch.linalg.det(R)
     bad = finite & ((ortho > ROTATION_TOLERANCE) | ((det - 1).abs() > ROTATION_TOLERANCE))
     out.append((bad, f"rotation is not orthonormal with det +1 (tolerance {ROTATION_TOLERANCE:g})"))
-    far = finite & (P[:, :3, 3].abs().amax(dim=1) > MAX_TRANSLATION)
-    out.append((far, f"translation is more than {MAX_TRANSLATION:g} m from the world origin"))
+    far = finite & (P[:, :3, 3].abs().amax(dim=1) > max_translation)
+    out.append((far, f"translation is more than {max_translation:g} m from the world origin"))
     return out
 
 

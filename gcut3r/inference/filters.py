@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcut3r.errors import ConfigError
+from gcut3r.options import checked_number
 
 
 @dataclass(frozen=True)
@@ -52,18 +53,31 @@ class CloudFilter:
     max_points: int = 2_000_000
 
     def __post_init__(self) -> None:
-        if self.conf_percentile is not None and not 0 <= self.conf_percentile < 100:
-            raise ConfigError(f"conf_percentile must be in [0, 100), got {self.conf_percentile}")
-        if self.edge_depth_jump is not None and self.edge_depth_jump <= 0:
-            raise ConfigError(
-                f"edge_depth_jump must be > 0 (a relative depth jump, e.g. 0.05), got {self.edge_depth_jump}"
+        checked_number(self.conf_threshold, "conf_threshold (--conf-threshold)")
+        if self.conf_percentile is not None:
+            checked_number(self.conf_percentile, "conf_percentile (--conf-percentile)", 0, 100, high_open=True)
+        if self.edge_depth_jump is not None:
+            checked_number(
+                self.edge_depth_jump,
+                "edge_depth_jump (--edge-depth-jump)",
+                0,
+                low_open=True,
+                unit="(a relative depth jump, e.g. 0.05)",
             )
-        if self.edge_normal_deg is not None and not 0 < self.edge_normal_deg < 90:
-            raise ConfigError(f"edge_normal_deg must be in (0, 90) degrees, got {self.edge_normal_deg}")
-        if self.voxel_size is not None and self.voxel_size <= 0:
-            raise ConfigError(f"voxel_size must be > 0 metres, got {self.voxel_size}")
+        if self.edge_normal_deg is not None:
+            checked_number(
+                self.edge_normal_deg,
+                "edge_normal_deg (--edge-normal-deg)",
+                0,
+                90,
+                low_open=True,
+                high_open=True,
+                unit="degrees",
+            )
+        if self.voxel_size is not None:
+            checked_number(self.voxel_size, "voxel_size (--voxel-size)", 0, low_open=True, unit="metres")
         if self.max_points < 1:
-            raise ConfigError(f"max_points must be >= 1, got {self.max_points}")
+            raise ConfigError(f"max_points (--max-points) must be >= 1, got {self.max_points}")
 
 
 def depth_jumps(depth: np.ndarray, max_jump: float) -> np.ndarray:

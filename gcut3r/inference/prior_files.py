@@ -36,7 +36,8 @@ class PriorSpec:
         """``"depth=captures/d:scale=0.0002"`` -> PriorSpec("depth", Path("captures/d"), {"scale": "0.0002"}).
 
         Options are the trailing ``:key=value`` pieces whose key is an identifier, so a path that
-        contains a colon (a Windows drive, ``runs/12:30``) stays whole."""
+        contains a colon (a Windows drive, ``runs/12:30``) stays whole. A key given twice is an
+        error (neither value would be the obvious one)."""
         name, sep, rest = text.partition("=")
         name = name.strip()
         if not sep or not name:
@@ -53,12 +54,17 @@ class PriorSpec:
                 break
             options.insert(0, (key.strip(), value.strip()))
             path = head
+        keys = [k for k, _ in options]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise InputError(f"--prior {text!r}: the option {', '.join(twice)} is given twice; give each option once")
         return cls(name, Path(path) if path.strip() else None, dict(options))
 
 
 def merge_specs(specs: Sequence[PriorSpec]) -> list[PriorSpec]:
     """One spec per modality: a later spec's path and options complete an earlier one's (aliases
-    like ``--depth DIR --depth-scale X`` arrive as two specs); two different paths are an error."""
+    like ``--depth DIR --depth-scale X`` arrive as two specs); two different paths, or two
+    different values of one option, are an error."""
     merged: dict[str, PriorSpec] = {}
     for s in specs:
         old = merged.get(s.name)
@@ -67,6 +73,13 @@ def merge_specs(specs: Sequence[PriorSpec]) -> list[PriorSpec]:
             continue
         if old.path is not None and s.path is not None and old.path != s.path:
             raise InputError(f"the {s.name} prior is given twice ({old.path} and {s.path}); give one")
+        clash = sorted(k for k in set(old.options) & set(s.options) if old.options[k] != s.options[k])
+        if clash:
+            k = clash[0]
+            raise InputError(
+                f"the {s.name} prior's option {k} is given twice ({old.options[k]} and {s.options[k]}, e.g. by "
+                "--prior and an alias like --depth-scale); give it once"
+            )
         merged[s.name] = PriorSpec(s.name, s.path or old.path, {**old.options, **s.options})
     return list(merged.values())
 

@@ -54,6 +54,7 @@ from gcut3r.io.images import read_alpha, read_mask
 from gcut3r.io.outputs import check_output_dir
 from gcut3r.io.scene_folder import write_frame_maps
 from gcut3r.io.tum import TUM_HEADER, tum_line, write_tum
+from gcut3r.options import checked_number
 
 _POINT_RECORD = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3), ("conf", "<f4")])
 
@@ -73,7 +74,8 @@ class ReconstructOptions:
             (e.g. 0.05; None: off).
         edge_normal_deg: Drop grazing pixels: surface normal more than this many degrees from the
             viewing ray (e.g. 80; None: off).
-        voxel_size: At most one point per cube of this side in metres (None: off).
+        voxel_size: At most one point per cube of this side in metres (None: off); the grid is
+            anchored at the first camera's position (the origin without a prior world).
         masks: Folder of mask PNGs named like the frames (``<name>.png``, white = keep, the
             input's size); the alpha channel of RGBA PNG inputs is a mask too (transparent = drop).
             :mod:`gcut3r.inference.filters` has the details.
@@ -113,6 +115,29 @@ class ReconstructOptions:
     progress: bool = True
     overwrite: bool = False
 
+    def __post_init__(self) -> None:
+        self.check()
+
+    def check(self) -> None:
+        """A :class:`~gcut3r.errors.UserError` (one line naming the option and its range) for a
+        value that cannot be used; cheap, so it runs before anything is read or written."""
+        if self.size not in (None, 224, 512):
+            raise InputError(f"--size must be 512 or 224, got {self.size}")
+        check_segments(self.reset_every, self.reset_overlap)
+        checked_number(self.depth_png_scale, "depth_png_scale (--depth-png-scale)", 0, low_open=True, unit="metres")
+        self.cloud_filter()
+
+    def cloud_filter(self) -> CloudFilter:
+        """The point-cloud filters these options stand for (ConfigError for a bad setting)."""
+        return CloudFilter(
+            conf_threshold=self.conf_threshold,
+            conf_percentile=self.conf_percentile,
+            edge_depth_jump=self.edge_depth_jump,
+            edge_normal_deg=self.edge_normal_deg,
+            voxel_size=self.voxel_size,
+            max_points=self.max_points,
+        )
+
 
 @dataclass
 class ReconstructionSummary:
@@ -144,6 +169,9 @@ class ReconstructionSummary:
     #: Per checked prior: disagreement of each reading with the image-only prediction, and the
     #: reading that agreed clearly better with its fix (None: the given one is fine).
     prior_check: dict[str, dict] = field(default_factory=dict)
+    #: True in a finished run's summary.json; a run that stopped early writes ``"complete":
+    #: false``, its ``error`` and the ``frames`` written instead.
+    complete: bool = True
 
 
 @dataclass
@@ -233,18 +261,9 @@ class Reconstructor:
 
     def __init__(self, model: CUT3R, out: str | Path, options: ReconstructOptions | None = None) -> None:
         self.options = options or ReconstructOptions()
-        if self.options.size not in (None, 224, 512):
-            raise InputError(f"--size must be 512 or 224, got {self.options.size}")
-        check_segments(self.options.reset_every, self.options.reset_overlap)
         o = self.options
-        self.filter = CloudFilter(  # ConfigError (one line) for a bad setting
-            conf_threshold=o.conf_threshold,
-            conf_percentile=o.conf_percentile,
-            edge_depth_jump=o.edge_depth_jump,
-            edge_normal_deg=o.edge_normal_deg,
-            voxel_size=o.voxel_size,
-            max_points=o.max_points,
-        )
+        o.check()  # again: the fields may have been changed since the options were made
+        self.filter = o.cloud_filter()
         if o.masks is not None and not Path(o.masks).is_dir():
             raise InputError(f"--masks {o.masks} is not a folder (give the folder of <frame name>.png masks)")
         device = self.options.device
@@ -268,10 +287,12 @@ class Reconstructor:
         opts = self.options
         self._input = source.name if source.live else str(Path(source.path).resolve())
         self._stride = source.stride
+        self._offset = np.zeros(3)  # world position the streamed points are relative to (set at frame 0)
         check_output_dir(
             self.out, [source.path, *(t.source for t in tracks.values() if Path(t.source).exists())], opts.overwrite
         )
         check_model_priors(self.model, list(tracks))
+        source.check_files()  # truncated frames: refused before anything is written
         modalities = model_modalities(self.model)
         table = source.table()
         for name, track in tracks.items():
@@ -307,143 +328,173 @@ class Reconstructor:
         # the trajectory and the cameras are written as frames stream (cameras.partial.jsonl, one
         # JSON object per frame, becomes cameras.json at the end): a run that fails later keeps them
         partial = self.out / "cameras.partial.jsonl"
-        with (
-            open(points_path, "wb") as pf,
-            open(self.out / "trajectory.txt", "w") as tf,
-            open(partial, "w") as cf,
-        ):
-            tf.write(TUM_HEADER)
-            for i, (info, rgb) in enumerate(source):
-                raw = priors_for_frame(tracks, info.index)
-                for name in [n for n in raw if not modalities[n].informative(raw[n])]:
-                    del raw[name]  # given but empty (e.g. an all-zero depth map): not used, not counted
-                    empty[name] += 1
-                    if empty[name] == 1:
-                        warnings.warn(
-                            f"{tracks[name].source}: the {name} prior of frame {info.name} is empty; not used",
-                            stacklevel=2,
+        try:
+            with (
+                open(points_path, "wb") as pf,
+                open(self.out / "trajectory.txt", "w") as tf,
+                open(partial, "w") as cf,
+            ):
+                tf.write(TUM_HEADER)
+                for i, (info, rgb) in enumerate(source):
+                    raw = priors_for_frame(tracks, info.index)
+                    for name in [n for n in raw if not modalities[n].informative(raw[n])]:
+                        del raw[name]  # given but empty (e.g. an all-zero depth map): not used, not counted
+                        empty[name] += 1
+                        if empty[name] == 1:
+                            warnings.warn(
+                                f"{tracks[name].source}: the {name} prior of frame {info.name} is empty; not used",
+                                stacklevel=2,
+                            )
+                    for name in raw:
+                        counts[name] += 1
+                    prior_pose = self._prior_pose(raw, modalities)
+                    if i == 0:
+                        world, world_from = self._world(raw, modalities)
+                        # with a prior world the output is in it; else prior poses are taken relative
+                        # to the first frame's (none when the first frame has no pose prior)
+                        if world is not None:
+                            prior_origin = np.eye(4)
+                        elif prior_pose is not None:
+                            prior_origin = np.linalg.inv(prior_pose)
+                        # the streamed float32 points are relative to the first camera's position in
+                        # the world (float32 alone would keep 0.5 m at a UTM northing of 5e6 m)
+                        self._offset = world[:3, 3].copy() if world is not None else np.zeros(3)
+                    c2w_prior = (
+                        prior_origin @ prior_pose if prior_pose is not None and prior_origin is not None else None
+                    )
+                    img = transform.image(rgb)
+                    view = build_view(rgb, transform, raw, modalities, self.device, model_rgb=img)
+                    if opts.reset_every and i % opts.reset_every == 0 and recent:
+                        state, world, scale = self._restart(list(recent), modalities, autocast, world_from is not None)
+                        segments += 1
+                        scales.append(scale)
+                    with (
+                        torch.inference_mode(),
+                        torch.autocast(self.device.type, dtype=autocast, enabled=autocast is not None),
+                    ):
+                        out, state = self.model.step(view, state)
+                    bad = [
+                        k for k, v in out.items() if isinstance(v, torch.Tensor) and not bool(torch.isfinite(v).all())
+                    ]
+                    if bad:
+                        raise InputError(
+                            f"frame {info.name} gave non-finite {', '.join(bad)} (priors: {', '.join(raw) or 'none'}); "
+                            "check its priors' units and magnitudes, or run with --amp none"
                         )
-                for name in raw:
-                    counts[name] += 1
-                prior_pose = self._prior_pose(raw, modalities)
-                if i == 0:
-                    world, world_from = self._world(raw, modalities)
-                    # with a prior world the output is in it; else prior poses are taken relative
-                    # to the first frame's (none when the first frame has no pose prior)
-                    if world is not None:
-                        prior_origin = np.eye(4)
-                    elif prior_pose is not None:
-                        prior_origin = np.linalg.inv(prior_pose)
-                c2w_prior = prior_origin @ prior_pose if prior_pose is not None and prior_origin is not None else None
-                img = transform.image(rgb)
-                view = build_view(rgb, transform, raw, modalities, self.device, model_rgb=img)
-                if opts.reset_every and i % opts.reset_every == 0 and recent:
-                    state, world, scale = self._restart(list(recent), modalities, autocast, world_from is not None)
-                    segments += 1
-                    scales.append(scale)
-                with (
-                    torch.inference_mode(),
-                    torch.autocast(self.device.type, dtype=autocast, enabled=autocast is not None),
-                ):
-                    out, state = self.model.step(view, state)
-                bad = [k for k, v in out.items() if isinstance(v, torch.Tensor) and not bool(torch.isfinite(v).all())]
-                if bad:
-                    raise InputError(
-                        f"frame {info.name} gave non-finite {', '.join(bad)} (priors: {', '.join(raw) or 'none'}); "
-                        "check its priors' units and magnitudes, or run with --amp none"
+                    K_prior = self._intrinsics(raw, modalities)
+                    frame = map_outputs(out, transform, world, K_prior, opts.points_from, scale=scale)
+                    if opts.reset_every:
+                        recent.append((view, raw, frame.c2w, frame.depth))
+                    h, w = img.shape[:2]
+                    cameras.append(
+                        CameraRecord(
+                            index=info.index,
+                            name=info.name,
+                            file=info.path.name if info.path is not None else f"{info.name}.png",
+                            timestamp=info.timestamp,
+                            width=w,
+                            height=h,
+                            input_width=w0,
+                            input_height=h0,
+                            K=frame.K,
+                            K_input=frame.K_input,
+                            c2w=frame.c2w,
+                            K_source=frame.K_source,
+                            c2w_prior=c2w_prior,
+                        )
                     )
-                K_prior = self._intrinsics(raw, modalities)
-                frame = map_outputs(out, transform, world, K_prior, opts.points_from, scale=scale)
-                if opts.reset_every:
-                    recent.append((view, raw, frame.c2w, frame.depth))
-                h, w = img.shape[:2]
-                cameras.append(
-                    CameraRecord(
-                        index=info.index,
-                        name=info.name,
-                        file=info.path.name if info.path is not None else f"{info.name}.png",
-                        timestamp=info.timestamp,
-                        width=w,
-                        height=h,
-                        input_width=w0,
-                        input_height=h0,
-                        K=frame.K,
-                        K_input=frame.K_input,
-                        c2w=frame.c2w,
-                        K_source=frame.K_source,
-                        c2w_prior=c2w_prior,
+                    tf.write(tum_line(info.timestamp if info.timestamp is not None else float(info.index), frame.c2w))
+                    tf.flush()
+                    cf.write(json.dumps(camera_dict(cameras[-1])) + "\n")
+                    cf.flush()
+                    overflow += write_depth_png(
+                        self.out / "depth" / f"{info.name}.png", frame.depth, opts.depth_png_scale
                     )
-                )
-                tf.write(tum_line(info.timestamp if info.timestamp is not None else float(info.index), frame.c2w))
-                tf.flush()
-                cf.write(json.dumps(camera_dict(cameras[-1])) + "\n")
-                cf.flush()
-                overflow += write_depth_png(self.out / "depth" / f"{info.name}.png", frame.depth, opts.depth_png_scale)
-                np.save(self.out / "depth" / f"{info.name}.npy", frame.depth)
-                np.save(self.out / "confidence" / f"{info.name}.npy", frame.conf_self)
-                cross = frame.points if opts.points_from == "cross" else None
-                if cross is None:  # the viewer can switch sources: keep the cross-view points too
-                    cross = map_outputs(out, transform, world, K_prior, "cross", estimate_K=False, scale=scale).points
-                    cross_conf = out["conf"][0].float().cpu().numpy()
-                else:
-                    cross_conf = frame.conf
-                write_frame_maps(self.out, info.name, img, frame.c2w, cross, cross_conf, frame.points_self)
-                keep, removed = pixel_mask(
-                    frame.points,
-                    frame.conf,
-                    self.filter,
-                    points_self=frame.points_self,
-                    depth=frame.depth,
-                    user_mask=self._user_mask(info, transform),
-                )
-                for k, v in removed.items():
-                    dropped[k] = dropped.get(k, 0) + v
-                records = np.empty(int(keep.sum()), _POINT_RECORD)
-                records["xyz"] = frame.points.astype(np.float32)[keep]
-                records["rgb"] = img[keep]
-                records["conf"] = frame.conf[keep]
-                pf.write(records.tobytes())
-                n_points += len(records)
-                del out
-                if observer is not None:
-                    observer(StreamedFrame(i, info.name, img, frame.points, keep, frame.c2w, frame.K, c2w_prior))
-                if i % TRIM_EVERY == TRIM_EVERY - 1:
-                    release_free_heap()  # freed buffers back to the system: flat RSS on long streams
-                if on_frame is not None:
-                    on_frame(i)
-                if opts.progress:
-                    dt = time.perf_counter() - t0
-                    print(
-                        f"\rreconstruct: frame {i + 1}/{total or '?'}  {(i + 1) / dt:6.2f} frames/s",
-                        end="",
-                        file=sys.stderr,
+                    np.save(self.out / "depth" / f"{info.name}.npy", frame.depth)
+                    np.save(self.out / "confidence" / f"{info.name}.npy", frame.conf_self)
+                    cross = frame.points if opts.points_from == "cross" else None
+                    if cross is None:  # the viewer can switch sources: keep the cross-view points too
+                        cross = map_outputs(
+                            out, transform, world, K_prior, "cross", estimate_K=False, scale=scale
+                        ).points
+                        cross_conf = out["conf"][0].float().cpu().numpy()
+                    else:
+                        cross_conf = frame.conf
+                    write_frame_maps(self.out, info.name, img, frame.c2w, cross, cross_conf, frame.points_self)
+                    keep, removed = pixel_mask(
+                        frame.points,
+                        frame.conf,
+                        self.filter,
+                        points_self=frame.points_self,
+                        depth=frame.depth,
+                        user_mask=self._user_mask(info, transform),
                     )
-        if opts.progress:
-            print(file=sys.stderr)
-        if not cameras:
-            raise InputError(f"{source.path} gave no frames")
-        seconds = time.perf_counter() - t0
-        summary = ReconstructionSummary(
-            out=str(self.out),
-            frames=len(cameras),
-            points_total=n_points,
-            points_exported=0,
-            seconds=seconds,
-            frames_per_second=len(cameras) / seconds,
-            priors=counts,
-            world_frame=f"{world_from} prior world" if world_from is not None else "first camera",
-            depth_png_overflow_pixels=overflow,
-            video_frames_missing=source.frames_missing,
-            priors_empty={k: v for k, v in empty.items() if v},
-            points_removed=dropped,
-            segments=segments,
-            reset_every=opts.reset_every,
-            reset_overlap=opts.reset_overlap,
-            segment_scales=scales,
-            prior_check={c.modality: {"scores": c.scores, "better": c.better, "fix": c.fix} for c in checks},
-        )
-        self._finish(points_path, cameras, summary, size)
+                    for k, v in removed.items():
+                        dropped[k] = dropped.get(k, 0) + v
+                    records = np.empty(int(keep.sum()), _POINT_RECORD)
+                    records["xyz"] = (frame.points[keep] - self._offset).astype(np.float32)
+                    records["rgb"] = img[keep]
+                    records["conf"] = frame.conf[keep]
+                    pf.write(records.tobytes())
+                    n_points += len(records)
+                    del out
+                    if observer is not None:
+                        observer(StreamedFrame(i, info.name, img, frame.points, keep, frame.c2w, frame.K, c2w_prior))
+                    if i % TRIM_EVERY == TRIM_EVERY - 1:
+                        release_free_heap()  # freed buffers back to the system: flat RSS on long streams
+                    if on_frame is not None:
+                        on_frame(i)
+                    if opts.progress:
+                        dt = time.perf_counter() - t0
+                        print(
+                            f"\rreconstruct: frame {i + 1}/{total or '?'}  {(i + 1) / dt:6.2f} frames/s",
+                            end="",
+                            file=sys.stderr,
+                        )
+            if opts.progress:
+                print(file=sys.stderr)
+            if not cameras:
+                raise InputError(f"{source.path} gave no frames")
+            seconds = time.perf_counter() - t0
+            summary = ReconstructionSummary(
+                out=str(self.out),
+                frames=len(cameras),
+                points_total=n_points,
+                points_exported=0,
+                seconds=seconds,
+                frames_per_second=len(cameras) / seconds,
+                priors=counts,
+                world_frame=f"{world_from} prior world" if world_from is not None else "first camera",
+                depth_png_overflow_pixels=overflow,
+                video_frames_missing=source.frames_missing,
+                priors_empty={k: v for k, v in empty.items() if v},
+                points_removed=dropped,
+                segments=segments,
+                reset_every=opts.reset_every,
+                reset_overlap=opts.reset_overlap,
+                segment_scales=scales,
+                prior_check={c.modality: {"scores": c.scores, "better": c.better, "fix": c.fix} for c in checks},
+            )
+            self._finish(points_path, cameras, summary, size)
+        except BaseException as err:  # also Ctrl-C: what is on disk must not look finished
+            self._mark_incomplete(points_path, len(cameras), err)
+            raise
         return summary
+
+    def _mark_incomplete(self, points_path: Path, frames: int, err: BaseException) -> None:
+        """After a run stopped early: ``summary.json`` with ``"complete": false``, the error and
+        the frames written, and the streamed point file removed. What the frames before the error
+        gave stays: ``trajectory.txt``, ``cameras.partial.jsonl`` (``cameras.json`` when the stream
+        ended), the per-frame files; no cloud is written."""
+        points_path.unlink(missing_ok=True)
+        if self.out.is_dir():
+            record = {
+                "complete": False,
+                "error": str(err) or type(err).__name__,
+                "frames": frames,
+                "out": str(self.out),
+            }
+            (self.out / "summary.json").write_text(json.dumps(record, indent=1))
 
     def _restart(
         self,
@@ -548,6 +599,7 @@ class Reconstructor:
         (self.out / "cameras.partial.jsonl").unlink(missing_ok=True)
         data = np.empty(0, _POINT_RECORD)
         if summary.points_total:
+            # (the voxel grid is anchored at the first camera's position: the stored offset)
             # memory-mapped: the positions and confidences are read only for the whole-cloud
             # filters; the exported records are then read in chunks (a long capture's file can be
             # far larger than memory: only the selection is held)
@@ -556,9 +608,8 @@ class Reconstructor:
             del stored
             summary.points_removed.update(removed)
             data = read_records(points_path, idx)
-        points, colors = np.asarray(data["xyz"], np.float64), np.asarray(data["rgb"], np.uint8)
+        points, colors = np.asarray(data["xyz"], np.float64) + self._offset, np.asarray(data["rgb"], np.uint8)
         summary.points_exported = len(points)
-        (self.out / "summary.json").write_text(json.dumps(asdict(summary), indent=1))
         if not len(points):
             warnings.warn(
                 f"{self.out}: no point passed the filters (--conf-threshold {opts.conf_threshold} and the others); "
@@ -572,3 +623,4 @@ class Reconstructor:
         step = max(1, len(points) // 300_000)
         save_preview(self.out / "preview.png", points[::step], colors[::step], c2ws)
         points_path.unlink()
+        (self.out / "summary.json").write_text(json.dumps(asdict(summary), indent=1))  # last: the run is complete

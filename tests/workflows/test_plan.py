@@ -92,13 +92,15 @@ def test_plan_on_the_demo_recipe(tmp_path, capsys):
     assert plan["total"] == sum(plan["static"].values()) + plan["activations"] and plan["fits"]
     # a card too small for the step: the verdict and the knobs that would get it under
     budget = RESERVE + int((sum(plan["static"].values()) + plan["activations"] // 3) / 0.9)
-    assert main(["plan", "--config", "recipes/demo.yaml", "--device", str(budget), "--json", str(out)]) == 0
+    args = ["plan", "--config", "recipes/demo.yaml", "--device", str(budget), "--json", str(out), "--overwrite"]
+    assert main(args) == 0
     text = capsys.readouterr().out
     assert "DOES NOT FIT" in text and "batch_size: 1" in text and "tbptt_chunk" in text
     small = json.loads(out.read_text())
     assert not small["fits"] and small["max_batch_at_views"] == 1
     # the world size adds DDP's buckets
-    assert main(["plan", "--config", "recipes/demo.yaml", "--world-size", "2", "--quick", "--json", str(out)]) == 0
+    args = ["plan", "--config", "recipes/demo.yaml", "--world-size", "2", "--quick", "--json", str(out), "--overwrite"]
+    assert main(args) == 0
     assert json.loads(out.read_text())["static"]["ddp_buckets"] == 4 * trainable
 
 

@@ -9,6 +9,11 @@ with the same fingerprint *is* this cell's run. Reusing copies that cell folder 
 (checkpoints, logs, metrics) and rewrites its ``results.json`` and ``cell.json`` for this cell,
 with ``reused_from`` naming the source; the logs inside keep the source's paths.
 
+Only regular files and folders are copied, never through a link: a symbolic link (to a file, to
+a folder outside the cell, or a loop back into it), a named pipe or a device in the source cell is
+skipped and counted with a warning, and a cell folder or ``results.json`` that is itself a link is
+not a finished cell of that ablation.
+
 Only cells with nothing of their own (no results, no checkpoint) are filled this way: a cell
 that trained here is resumed or kept, never replaced.
 """
@@ -16,7 +21,10 @@ that trained here is resumed or kept, never replaced.
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import stat
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,6 +41,8 @@ def finished_cells(sources: Sequence[Path]) -> dict[str, Path]:
         if not cells.is_dir():
             raise ConfigError(f"--reuse {source}: no ablation there (no {cells}); give an ablation's output folder")
         for results in sorted(cells.glob("*/seed*/results.json")):
+            if _linked(results, cells):
+                continue
             try:
                 fingerprint = json.loads(results.read_text()).get("fingerprint")
             except json.JSONDecodeError:
@@ -40,6 +50,32 @@ def finished_cells(sources: Sequence[Path]) -> dict[str, Path]:
             if fingerprint and fingerprint not in found:
                 found[fingerprint] = results.parent
     return found
+
+
+def _linked(path: Path, top: Path) -> bool:
+    """True when ``path`` or one of its folders below ``top`` is a symbolic link."""
+    while path != top and path != path.parent:
+        if path.is_symlink():
+            return True
+        path = path.parent
+    return False
+
+
+def copy_regular(source: Path, dest: Path) -> int:
+    """Copy the folder ``source`` to ``dest`` (created), regular files and folders only, without
+    following any link; returns how many other entries (links, pipes, devices...) were skipped."""
+    dest.mkdir(parents=True)
+    skipped = 0
+    with os.scandir(source) as entries:
+        for entry in entries:
+            mode = entry.stat(follow_symlinks=False).st_mode
+            if stat.S_ISDIR(mode):
+                skipped += copy_regular(Path(entry.path), dest / entry.name)
+            elif stat.S_ISREG(mode):
+                shutil.copy2(entry.path, dest / entry.name, follow_symlinks=False)
+            else:
+                skipped += 1
+    return skipped
 
 
 def reusable(task: CellTask, found: dict[str, Path]) -> Path | None:
@@ -52,14 +88,23 @@ def reusable(task: CellTask, found: dict[str, Path]) -> Path | None:
     return source
 
 
-def reuse(task: CellTask, source: Path) -> None:
-    """Copy the finished cell ``source`` into ``task``'s folder as this cell's run."""
+def reuse(task: CellTask, source: Path) -> int:
+    """Copy the finished cell ``source`` into ``task``'s folder as this cell's run; returns how
+    many entries that are not regular files or folders were skipped (and warns when any were)."""
     from gcut3r.train.results import write_json_atomic
 
     root = task.cell.root
-    if root.exists():
+    if root.is_symlink():
+        root.unlink()  # a link in this ablation's own folder: removed, never followed
+    elif root.exists():
         shutil.rmtree(root)  # holds at most the ablation's own overlay (no results, no checkpoint)
-    shutil.copytree(source, root)
+    skipped = copy_regular(source, root)
+    if skipped:
+        warnings.warn(
+            f"--reuse {source}: skipped {skipped} entries that are not regular files or folders (symbolic links, "
+            "pipes...); only regular files are copied",
+            stacklevel=2,
+        )
     results = json.loads((root / "results.json").read_text())
     write_cell_record(task, reused_from=str(source))
     (root / "ablate.yaml").write_text(task.overlay)
@@ -67,3 +112,4 @@ def reuse(task: CellTask, source: Path) -> None:
         root / "results.json",
         {**results, "cell": task.cell.id, "values": dict(task.cell.values), "reused_from": str(source)},
     )
+    return skipped

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -42,8 +41,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--world-size", type=int, default=None, help="DDP ranks (default: devices x num_nodes)")
     p.add_argument("--quick", action="store_true", help="do not measure the gradient-checkpointing alternative")
     p.add_argument("--threads", type=int, default=None, help="torch threads for the measured steps")
-    p.add_argument("--json", type=Path, default=None, help="write the plan as JSON here")
+    p.add_argument("--json", type=Path, default=None, help="write the plan as JSON here (a new file, never a recipe)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     p.set_defaults(func=run)
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    """``--size HxW`` as (H, W) integers (the range is checked with the recipe's patch size)."""
+    try:
+        h, w = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size {text!r}: write it as HxW, e.g. 384x512") from None
+    return h, w
+
+
+def _init_checkpoint(recipe: dict) -> list[Path]:
+    """The recipe's local ``init_checkpoint``, if any (an input too)."""
+    ckpt = ((recipe.get("model") or {}).get("init_args") or {}).get("init_checkpoint")
+    return [Path(ckpt)] if isinstance(ckpt, str) and "://" not in ckpt else []
 
 
 def _gib(n: float) -> str:
@@ -54,6 +69,7 @@ def _gib(n: float) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from gcut3r.io.outputs import check_output_file
     from workflows.plan.planner import (
         device_bytes,
         fit_activations,
@@ -64,15 +80,13 @@ def run(args: argparse.Namespace) -> int:
     )
 
     capacity = device_bytes(args.device)
-    size = None
-    if args.size:
-        try:
-            h, w = (int(x) for x in args.size.lower().split("x"))
-        except ValueError:
-            raise ConfigError(f"--size {args.size!r}: write it as HxW, e.g. 384x512") from None
-        size = (h, w)
+    size = _parse_size(args.size) if args.size else None
+    inputs: list[Path] = []
+    recipe = read_recipe(args.config, inputs)
+    if args.json is not None:  # before anything is measured
+        check_output_file(args.json, [*inputs, *_init_checkpoint(recipe)], args.overwrite, option="--json")
     setup = resolve_setup(
-        read_recipe(args.config),
+        recipe,
         preset=args.preset,
         views=args.views,
         batch=args.batch,
@@ -120,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     for knob in plan.knobs:
         print(f"  - {knob}")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(plan.to_dict(), indent=1))
+        from gcut3r.train.results import write_json_atomic
+
+        write_json_atomic(args.json, plan.to_dict())
     return 0
