@@ -44,6 +44,8 @@ class LossConfig:
         metric_keeps_scale: '?avg_dis': metric samples keep metric scale for the prediction
             (True); False normalises every sample's prediction by its own factor ('avg_dis').
         rgb_weight: Weight of the RGB loss (1).
+        pose_weight: Weight of the pose loss (1, the official criterion's; docs/demo.md measures
+            what a larger weight does to a small model's pose).
         eps: Lower clip of scale factors and confidence weights (1e-3).
     """
 
@@ -51,6 +53,7 @@ class LossConfig:
     sky_loss_value: float = 2.0
     metric_keeps_scale: bool = True
     rgb_weight: float = 1.0
+    pose_weight: float = 1.0
     eps: float = 1e-3
 
 
@@ -210,7 +213,7 @@ class CUT3RLoss(nn.Module):
         else:
             pose = total.new_zeros(())
         details["pose"] = _value(pose)
-        total = total + pose
+        total = total + cfg.pose_weight * pose
 
         rgb_terms = []
         for i, (v, p) in enumerate(zip(views, preds, strict=True)):

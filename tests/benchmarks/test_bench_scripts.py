@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 
@@ -90,3 +92,20 @@ def test_gpu_check_planner_section_on_the_cpu(monkeypatch) -> None:
     monkeypatch.setattr(gpu_check, "step_peak_cuda", lambda module, batch, device: measure_step(module, batch, "32"))
     row = gpu_check.planner("cpu", batch=2, views=5, preset="cut3r_tiny_dpt")
     assert row["measured"] > 0 and abs(row["ratio"] - 1) <= 0.15
+
+
+@pytest.mark.slow  # two model processes (about a minute)
+def test_demo_base_diagnosis_trains_a_variant_and_probes_the_shipped_base(tmp_path: Path) -> None:
+    common = ("--out", str(tmp_path), "--train-clips", "8", "--val-clips", "4")
+    done = _run("benchmarks/demo_base_diagnosis.py", "--variants", "tiny", "--steps", "2", *common)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (row,) = [line for line in done.stdout.splitlines() if line.startswith("| tiny |")]
+    assert row.split("|")[2].strip() == "2"  # validated once, at the last step
+    assert (tmp_path / "tiny_2").is_dir() and (tmp_path / "shards" / "val" / "index.json").is_file()
+    done = _run("benchmarks/demo_base_diagnosis.py", "--probe", "workflows/demo/assets/cut3r_tiny_base.pth", *common)
+    assert done.returncode == 0, done.stderr[-3000:]
+    cells = [[c.strip() for c in line.split("|")[1:-1]] for line in done.stdout.splitlines() if line.startswith("| ")]
+    means = {row[0]: float(row[1]) for row in cells if row[1][:1].isdigit()}
+    # the shipped base is blind to camera motion (docs/demo.md): its pose head scores what "no motion" scores
+    assert abs(means["pose head"] - means["ground-truth rotation (no-motion error)"]) < 1.0
+    assert means["view 2 camera_pose"] < 0.05  # and view 2's pose hardly depends on view 1

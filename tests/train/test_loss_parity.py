@@ -100,3 +100,13 @@ def test_loss_on_recorded_predictions_matches(load_case, tiny_dir):
     loss, _ = CUT3RLoss()(case.views(), _fixture_preds(case))
     ref = json.loads((tiny_dir / "train_loss.json").read_text())
     assert loss.item() == pytest.approx(ref["total_loss"], rel=1e-5)
+
+
+def test_pose_weight_scales_the_pose_term_only(load_case):
+    """``pose_weight`` w adds (w - 1) x the logged pose term to the official total (w = 1)."""
+    case = load_case("train_loss")
+    views, preds = case.views(), _fixture_preds(case)
+    base, details = CUT3RLoss()(views, preds)
+    heavy, heavy_details = CUT3RLoss(LossConfig(pose_weight=10.0))(views, preds)
+    assert details["pose"] > 0 and heavy_details["pose"] == details["pose"]
+    assert heavy.item() == pytest.approx(base.item() + 9.0 * details["pose"], rel=1e-6)

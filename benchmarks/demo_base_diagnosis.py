@@ -1,0 +1,234 @@
+"""Why the demo's tiny base does not see camera motion: short from-scratch trainings of the base
+(``recipes/demo.yaml`` + ``recipes/demo_base.yaml``) that change one factor at a time, validated on
+synthetic clips of *other seeds* than the demo's 32 held-out test scenes (split ``val``, seed 1).
+
+    python benchmarks/demo_base_diagnosis.py                                  # every variant, 1000 steps
+    python benchmarks/demo_base_diagnosis.py --variants tiny pose_weight_10 --steps 500
+    python benchmarks/demo_base_diagnosis.py --probe workflows/demo/assets/cut3r_tiny_base.pth
+
+Each variant is one ``gcut3r fit`` process (``OMP_NUM_THREADS=1``) under ``--out/<variant>``; a
+finished run's ``metrics.csv`` is reused. Printed: the validation rotation error (degrees, views
+2..4 against view 1) and the validation point-map L2 at every validation step, and the training
+throughput. The cosine schedule ends at ``--steps``, so runs of different lengths are not
+directly comparable: compare variants at the same ``--steps``.
+
+``--probe CKPT`` asks where a trained base loses the camera motion, on the same validation clips:
+the rotation error of its pose head and of the rotation that aligns each view's own point map
+with its point map in the first camera's frame (Procrustes), against the ground-truth rotations
+(what a "no motion" predictor scores), and how much view i's outputs change when view 1 is replaced
+by another sequence's first view (0 = view i ignores the others).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """One factor changed from the base recipe.
+
+    Args:
+        preset: Fields of ``cut3r_tiny_dpt`` replaced (the architecture).
+        fit_args: Extra ``gcut3r fit`` arguments (loss, optimiser).
+        dataset_keys: Extra keys of the training dataset's entry (view sampling), e.g. ``", max_stride: 1"``.
+        scene: ``SceneConfig`` fields replaced when rendering this variant's own training clips
+            (the camera motion); empty = the shared training clips. Validation clips never change.
+    """
+
+    preset: dict[str, Any] = dataclasses.field(default_factory=dict)
+    fit_args: tuple[str, ...] = ()
+    dataset_keys: str = ""
+    scene: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+VARIANTS: dict[str, Variant] = {
+    "tiny": Variant(),
+    "patch8_dec64_state64": Variant(
+        preset=dict(
+            head_type="linear",
+            patch_size=8,
+            dec_embed_dim=64,
+            dec_num_heads=4,
+            state_dec_num_heads=4,
+            state_size=64,
+        )
+    ),
+    "pose_weight_10": Variant(fit_args=("--model.init_args.loss.pose_weight=10",)),
+    "lr_1e-3": Variant(fit_args=("--model.init_args.optim.lr=1e-3",)),
+    "stride_1": Variant(dataset_keys=", max_stride: 1"),
+    # a third of the camera displacement per frame (and so of the rotation between views)
+    "motion_third": Variant(scene=dict(step_fraction=0.08 / 3)),
+}
+
+
+def _train_shards(variant: str, shards: Path) -> Path:
+    """The training shards of ``variant``: the shared ones, or its own clips if it changes the scenes."""
+    return shards / ("train" if not VARIANTS[variant].scene else f"train_{variant}")
+
+
+def _fit(variant: str, out: Path, shards: Path, steps: int) -> None:
+    """In this process: register the variant's preset and run ``gcut3r fit`` on it."""
+    from gcut3r.backbone.config import CUT3RConfig, get_preset, register_preset
+    from workflows.cli import main
+
+    v = VARIANTS[variant]
+    name = "diagnosis_" + variant.replace("-", "_").replace(".", "_")
+
+    def preset() -> CUT3RConfig:
+        return dataclasses.replace(get_preset("cut3r_tiny_dpt"), **v.preset)
+
+    preset.__name__ = name
+    register_preset(preset)
+    args = [
+        "fit",
+        "--config",
+        str(REPO / "recipes/demo.yaml"),
+        "--config",
+        str(REPO / "recipes/demo_base.yaml"),
+        f"--model.init_args.preset={name}",
+        f"--trainer.max_steps={steps}",
+        f"--trainer.val_check_interval={min(250, steps)}",
+        f"--trainer.default_root_dir={out}",
+        f"--data.init_args.datasets=[{{name: synthetic, urls: {_train_shards(variant, shards)}{v.dataset_keys}}}]",
+        f"--data.init_args.val_datasets=[{{name: synthetic_val, urls: {shards / 'val'}}}]",
+        f"--data.init_args.test_datasets=[{{name: synthetic_val, urls: {shards / 'val'}}}]",
+        "--trainer.enable_progress_bar=false",
+        *v.fit_args,
+    ]
+    sys.exit(main(args))
+
+
+def _curve(out: Path) -> tuple[list[tuple[int, float, float]], float | None]:
+    """[(step, val rotation error in degrees, val L2)] and the last logged views/s of a run."""
+    files = sorted(out.glob("csv/version_*/metrics.csv"))
+    if not files:
+        return [], None
+    rows = list(csv.DictReader(files[-1].open()))
+    curve = [
+        (int(r["step"]) + 1, float(r["val/none/rot_err_deg"]), float(r["val/none/L2"]))
+        for r in rows
+        if r.get("val/none/rot_err_deg")
+    ]
+    speeds = [float(r["train/views_per_s"]) for r in rows if r.get("train/views_per_s")]
+    return curve, (speeds[-1] if speeds else None)
+
+
+def _angle(R: np.ndarray) -> float:
+    """Rotation angle of a (3, 3) rotation, degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+
+
+def _procrustes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation R of the similarity b ~ s R a + t between (N, 3) point sets (Umeyama, no scale)."""
+    ha = (a - a.mean(0)).T @ (b - b.mean(0))
+    u, _, vt = np.linalg.svd(ha)
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
+    return vt.T @ d @ u.T
+
+
+@torch.no_grad()
+def probe(checkpoint: Path, shards: Path) -> None:
+    """Print where a plain CUT3R loses the camera motion (see the module docstring)."""
+    from gcut3r.backbone.pose_encoding import pose_encoding_to_c2w
+    from gcut3r.checkpoint import load_model
+    from workflows.demo.base import held_out_loader
+
+    torch.set_num_threads(1)
+    model = load_model(checkpoint).eval()
+    errors: dict[str, list[float]] = {"ground-truth rotation (no-motion error)": [], "pose head": [], "point maps": []}
+    change: dict[str, list[float]] = {}
+    for batch in held_out_loader(shards):
+        views = batch.views
+        if not views:
+            continue
+        preds = model(views)
+        in0 = torch.linalg.inv(views[0]["camera_pose"].double())
+        for i in range(1, len(views)):
+            gt = (in0 @ views[i]["camera_pose"].double()).numpy()[:, :3, :3]
+            head = pose_encoding_to_c2w(preds[i]["camera_pose"].double()).numpy()[:, :3, :3]
+            own = preds[i]["pts3d_in_self_view"].double().numpy()
+            first = preds[i]["pts3d_in_other_view"].double().numpy()
+            valid = views[i]["valid_mask"].bool().numpy()
+            for b in range(gt.shape[0]):
+                errors["ground-truth rotation (no-motion error)"].append(_angle(gt[b]))
+                errors["pose head"].append(_angle(head[b].T @ gt[b]))
+                r = _procrustes(own[b][valid[b]], first[b][valid[b]])
+                errors["point maps"].append(_angle(r.T @ gt[b]))
+        n = views[0]["img"].shape[0]
+        other = {
+            k: torch.roll(v, 1, 0) if torch.is_tensor(v) and v.shape[:1] == (n,) else v for k, v in views[0].items()
+        }
+        swapped = model([other, *views[1:]])
+        for i in range(1, len(views)):
+            for key in ("pts3d_in_other_view", "camera_pose"):
+                x, y = preds[i][key], swapped[i][key]
+                change.setdefault(f"view {i + 1} {key}", []).append(float((x - y).norm() / x.norm()))
+    print("\n| rotation of views 2..V vs view 1 | mean (deg) | median | 90th pct |\n|---|--:|--:|--:|")
+    for name, values in errors.items():
+        v = np.array(values)
+        print(f"| {name} | {v.mean():.2f} | {np.median(v):.2f} | {np.percentile(v, 90):.2f} |")
+    print("\n| output, view 1 replaced by another scene's | relative change |\n|---|--:|")
+    for name, values in change.items():
+        print(f"| {name} | {np.mean(values):.4f} |")
+
+
+def _shards(shards: Path, train_clips: int, val_clips: int, variants: list[str]) -> None:
+    """Render the training clips (split train, seed 0: those of recipes/demo_base.yaml), those of
+    variants that change the scenes (same seeds, other camera paths) and the validation clips
+    (split val, seed 1) once."""
+    from datamodules.synthetic.shards import write_synthetic_shards
+
+    for variant in ["tiny", *variants]:
+        out = _train_shards(variant, shards)
+        if not (out / "index.json").is_file():
+            write_synthetic_shards(out, train_clips, workers=2, progress=False, **VARIANTS[variant].scene)
+    if not (shards / "val" / "index.json").is_file():
+        write_synthetic_shards(shards / "val", val_clips, split="val", seed=1, progress=False)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--variants", nargs="+", choices=sorted(VARIANTS), default=list(VARIANTS))
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--out", type=Path, default=Path("runs/demo_base_diagnosis"))
+    p.add_argument("--train-clips", type=int, default=2048, help="training clips rendered (the base's 2048)")
+    p.add_argument("--val-clips", type=int, default=32, help="validation clips rendered (split val, seed 1)")
+    p.add_argument("--probe", type=Path, help="a plain CUT3R checkpoint to probe instead of training")
+    p.add_argument("--fit", choices=sorted(VARIANTS), help=argparse.SUPPRESS)  # the child process
+    args = p.parse_args()
+    args.out = args.out.resolve()
+    shards = args.out / "shards"
+    if args.fit:
+        _fit(args.fit, args.out / f"{args.fit}_{args.steps}", shards, args.steps)
+    _shards(shards, args.train_clips, args.val_clips, [] if args.probe else args.variants)
+    if args.probe:
+        probe(args.probe, shards / "val")
+        return
+    for variant in args.variants:
+        out = args.out / f"{variant}_{args.steps}"
+        if not _curve(out)[0] or _curve(out)[0][-1][0] < args.steps:
+            cmd = [sys.executable, __file__, "--fit", variant, "--steps", str(args.steps), "--out", str(args.out)]
+            subprocess.run(cmd, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"}, cwd=REPO)
+    print("\n| variant | steps | val rotation error (deg) | val L2 | views/s |\n|---|--:|---|---|--:|")
+    for variant in args.variants:
+        curve, speed = _curve(args.out / f"{variant}_{args.steps}")
+        rot = " / ".join(f"{r:.2f}" for _, r, _ in curve)
+        l2 = " / ".join(f"{x:.3f}" for _, _, x in curve)
+        print(f"| {variant} | {' / '.join(str(s) for s, _, _ in curve)} | {rot} | {l2} | {speed or 0:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
