@@ -44,7 +44,7 @@ from datamodules.sampling import ViewSampling, draw_views, policy_for
 from datamodules.shards.format import ClipData, SampleError, open_clip
 from datamodules.shards.reader import iter_samples
 from datamodules.shards.writer import read_index, verify_index
-from datamodules.views import make_views
+from datamodules.views import draw_view_inputs, make_views
 from gcut3r.errors import ConfigError, InputError, MissingFileError
 from gcut3r.train.batch import ViewBatch
 
@@ -186,11 +186,14 @@ def views_from_clip(
     aug_crop: int,
     jitter: bool,
     sampling: ViewSampling | None = None,
+    ray_map_views: tuple[float, float, float] | None = None,
 ) -> list[dict[str, Any]]:
     """Training views of one clip at ``resolution`` (W, H); only the sampled frames are decoded.
 
     Args:
         sampling: The view-sampling policy (None: the table entry of ``clip.dataset``).
+        ray_map_views: Probabilities of image only / ray map only / both for the views after the
+            first (:func:`datamodules.views.draw_view_inputs`); None: images only.
 
     Raises:
         SampleError: a sampled frame does not decode (callers skip and count the clip).
@@ -219,6 +222,7 @@ def views_from_clip(
         dataset=clip.dataset,
         label=clip.clip,
         instances=[clip.frame_ids[i] for i in idx],
+        inputs=None if ray_map_views is None else draw_view_inputs(len(idx), clip.is_metric, ray_map_views, rng),
     )
 
 
@@ -320,6 +324,7 @@ class MixStream(IterableDataset):
                     self.cfg["aug_crop"],
                     self.cfg["color_jitter"],
                     self.policies(d, clip.dataset),
+                    self.cfg["ray_map_views"],
                 )
             except SampleError as err:
                 counter.skip(err)
@@ -405,6 +410,11 @@ class MixDataModule(pl.LightningDataModule):
         num_workers: DataLoader workers per rank.
         shuffle_buffer: Clips held per dataset and worker for shuffling.
         seed: Base seed of shard choice, mixing, view sampling and augmentation.
+        ray_map_views: In training only, the probabilities (image only, ray map only, both) of
+            each view after the first of a metric clip, as the official loaders draw them
+            (``datamodules.views.OFFICIAL_RAY_MAP_VIEWS`` = (0.8, 0.15, 0.05)): a ray-map-only
+            view is a query the model answers from its state. None: every view is an image
+            (validation and test always are).
     """
 
     def __init__(
@@ -421,6 +431,7 @@ class MixDataModule(pl.LightningDataModule):
         num_workers: int = 4,
         shuffle_buffer: int = 64,
         seed: int = 0,
+        ray_map_views: tuple[float, float, float] | None = None,
     ) -> None:
         super().__init__()
         if not datasets:
@@ -436,6 +447,14 @@ class MixDataModule(pl.LightningDataModule):
         bad = [r for r in resolutions if r[0] % 16 or r[1] % 16]
         if bad:
             raise ConfigError(f"data.init_args.resolutions must be multiples of 16 (W, H), got {bad}")
+        if ray_map_views is not None:
+            p = tuple(float(x) for x in ray_map_views)
+            if len(p) != 3 or not all(0 <= x <= 1 for x in p) or abs(sum(p) - 1) > 1e-6:
+                raise ConfigError(
+                    f"data.init_args.ray_map_views must be three probabilities (image only, ray map only, both) "
+                    f"summing to 1, e.g. [0.8, 0.15, 0.05]; got {list(ray_map_views)}"
+                )
+            ray_map_views = p  # type: ignore[assignment]
         self.cfg = {
             "num_views": num_views,
             "resolutions": resolutions,
@@ -445,6 +464,7 @@ class MixDataModule(pl.LightningDataModule):
             "batch_size": batch_size,
             "shuffle_buffer": shuffle_buffer,
             "seed": seed,
+            "ray_map_views": ray_map_views,
         }
         self.num_workers = num_workers
         self.urls: dict[str, list[list[str]]] = {}

@@ -13,7 +13,9 @@ pts3d          (H, W, 3) f32    world points of the depth map (0 where invalid)
 valid_mask     (H, W) bool      depth > 0 and finite
 sky_mask       (H, W) bool      sky pixels (no surface)
 true_shape     (2,) i32         (H, W)
-img_mask, ray_mask, reset  bool  True, False, False (images only; no ray-map views)
+img_mask, ray_mask, reset  bool  which of image / ray map the model gets; reset False
+ray_map        (H, W, 6) f32    only with ray-map views: :func:`gcut3r.geometry.ray_map_np`
+                                relative to the first view
 is_metric, is_video, camera_only, depth_only, single_view  bool  clip flags
 dataset, label, instance   str   provenance
 ============== ================ ===========================================================
@@ -29,7 +31,32 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from gcut3r.geometry import depth_to_world_np, to_model_image_tensor
+from gcut3r.geometry import depth_to_world_np, ray_map_np, relative_pose_np, to_model_image_tensor
+
+#: The official loaders' probabilities of (image only, ray map only, both) for the views after
+#: the first of a metric clip (``get_img_and_ray_masks``).
+OFFICIAL_RAY_MAP_VIEWS = (0.8, 0.15, 0.05)
+
+
+def draw_view_inputs(
+    num_views: int, is_metric: bool, probs: Sequence[float] | None, rng: np.random.Generator
+) -> list[tuple[bool, bool]]:
+    """(img_mask, ray_mask) per view: the first view and every view of a non-metric clip get the
+    image only; the others image only / ray map only / both with ``probs`` (three probabilities
+    summing to 1). ``probs`` None: images only, and ``rng`` is not used."""
+    if probs is None:
+        return [(True, False)] * num_views
+    out = [(True, False)]
+    for _ in range(1, num_views):
+        x = rng.random()
+        out.append(
+            (True, False)
+            if not is_metric or x < probs[0]
+            else (False, True)
+            if x < probs[0] + probs[1]
+            else (True, True)
+        )
+    return out
 
 
 def depth_to_world(depth: np.ndarray, K: np.ndarray, c2w: np.ndarray) -> np.ndarray:
@@ -50,6 +77,7 @@ def make_views(
     dataset: str = "",
     label: str = "",
     instances: Sequence[str] | None = None,
+    inputs: Sequence[tuple[bool, bool]] | None = None,
 ) -> list[dict[str, Tensor | str]]:
     """Training views from arrays of one clip.
 
@@ -63,6 +91,8 @@ def make_views(
         is_video: Ordered frames.
         dataset, label: Names carried along.
         instances: Per-view frame names.
+        inputs: (img_mask, ray_mask) per view (:func:`draw_view_inputs`); given, every view also
+            carries its ``ray_map`` relative to the first view. None: images only, no ray maps.
     """
     views: list[dict[str, Tensor | str]] = []
     n, h, w = depth.shape
@@ -82,8 +112,8 @@ def make_views(
                 "valid_mask": torch.from_numpy(d > 0),
                 "sky_mask": torch.from_numpy(sky_i & ~(d > 0)),
                 "true_shape": torch.tensor([h, w], dtype=torch.int32),
-                "img_mask": torch.tensor(True),
-                "ray_mask": torch.tensor(False),
+                "img_mask": torch.tensor(True if inputs is None else inputs[i][0]),
+                "ray_mask": torch.tensor(False if inputs is None else inputs[i][1]),
                 "reset": torch.tensor(False),
                 "is_metric": torch.tensor(is_metric),
                 "is_video": torch.tensor(is_video),
@@ -95,4 +125,7 @@ def make_views(
                 "instance": instances[i] if instances is not None else str(i),
             }
         )
+        if inputs is not None:
+            rel = relative_pose_np(c2w[i].astype(np.float64), c2w[0].astype(np.float64))
+            views[-1]["ray_map"] = torch.from_numpy(ray_map_np(intrinsics[i], rel, h, w))
     return views

@@ -34,6 +34,10 @@ class SceneConfig:
         flat_probability: Share of surfaces without texture.
         orbit_probability: Share of orbit trajectories (others walk through the scene).
         step_fraction: Camera displacement per view as a fraction of the scene size.
+        pan_deg: Largest camera pan per view in degrees: each clip turns its cameras about the
+            world's vertical axis by a rate drawn uniformly from [-pan_deg, pan_deg] per view,
+            accumulated along the clip, on top of the path that keeps the scene centre in view
+            (0 = no pan: the default scenes, unchanged).
     """
 
     height: int = 64
@@ -46,6 +50,7 @@ class SceneConfig:
     flat_probability: float = 0.3
     orbit_probability: float = 0.4
     step_fraction: float = 0.08
+    pan_deg: float = 0.0
 
 
 @dataclass
@@ -222,6 +227,21 @@ def _trajectory(rng: np.random.Generator, scene: _Scene, cfg: SceneConfig) -> li
     return poses
 
 
+def _pan(poses: list[np.ndarray], seed: int, max_deg: float) -> list[np.ndarray]:
+    """Turn camera i of ``poses`` (c2w (4, 4)) by i * rate about the world z axis through its
+    centre; the rate is drawn from its own stream, so the scenes' other draws do not change."""
+    if max_deg <= 0:
+        return poses
+    rate = math.radians(np.random.default_rng([seed, 1]).uniform(-max_deg, max_deg))
+    out = []
+    for i, c2w in enumerate(poses):
+        c, s = math.cos(i * rate), math.sin(i * rate)
+        turned = c2w.copy()
+        turned[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ c2w[:3, :3]
+        out.append(turned)
+    return out
+
+
 def render_clip(seed: int, cfg: SceneConfig | None = None) -> Clip:
     """Draw and render one clip; the same seed gives the same clip."""
     cfg = cfg or SceneConfig()
@@ -235,7 +255,7 @@ def render_clip(seed: int, cfg: SceneConfig | None = None) -> Clip:
     pix = np.stack([u, v, np.ones_like(u)], axis=-1).reshape(-1, 3).astype(np.float64)
     rays_cam = pix @ np.linalg.inv(K).T  # z = 1
     images, depths, skies, c2ws = [], [], [], []
-    for c2w in _trajectory(rng, scene, cfg):
+    for c2w in _pan(_trajectory(rng, scene, cfg), seed, cfg.pan_deg):
         d = rays_cam @ c2w[:3, :3].T
         norm = np.linalg.norm(d, axis=1, keepdims=True)
         t, normal, surf = scene.trace(c2w[:3, 3], d / norm)

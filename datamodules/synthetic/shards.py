@@ -49,12 +49,10 @@ class SyntheticScenes(Converter):
 
     def settings(self) -> dict[str, Any]:
         """Rendered, not read: the seed and the scene configuration decide the output."""
-        return {
-            "split": self.split,
-            "frames": self.clip_length,
-            "seed": self.seed,
-            "scene": dataclasses.asdict(self.config),
-        }
+        scene = dataclasses.asdict(self.config)
+        if scene["pan_deg"] == 0:  # no pan renders what shards written before the option hold: keep them reusable
+            del scene["pan_deg"]
+        return {"split": self.split, "frames": self.clip_length, "seed": self.seed, "scene": scene}
 
     def clips(self) -> list[ClipRef]:
         return [

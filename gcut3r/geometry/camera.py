@@ -72,6 +72,38 @@ def depth_to_world_np(depth: np.ndarray, K: np.ndarray, c2w: np.ndarray) -> np.n
     return unproject_depth_np(depth, K) @ c2w[:3, :3].T + c2w[:3, 3]
 
 
+def ray_map(K: Tensor, rel_c2w: Tensor, height: int, width: int) -> Tensor:
+    """CUT3R's 6-channel ray map of cameras in the frame of a sequence's first camera.
+
+    Channels 0:3 are the camera centre ``t`` (constant over the image); channels 3:6 are
+    ``R K^-1 [u, v, 1]^T + t`` normalised to unit length, i.e. the direction from the first
+    camera's origin to the pixel's point at depth 1, as CUT3R's training data computes it
+    (official convention, kept for checkpoint compatibility).
+
+    Args:
+        K: (B, 3, 3) intrinsics in pixels.
+        rel_c2w: (B, 4, 4) camera-to-first-camera poses (``inv(c2w_0) @ c2w``), OpenCV axes.
+
+    Returns:
+        (B, H, W, 6) float32.
+    """
+    rays = camera_rays(K, height, width)
+    R, t = rel_c2w[:, :3, :3].to(rays.dtype), rel_c2w[:, :3, 3].to(rays.dtype)
+    d = unit(torch.einsum("bij,bhwj->bhwi", R, rays) + t[:, None, None])
+    return torch.cat([t[:, None, None].expand_as(d), d], dim=-1)
+
+
+def ray_map_np(K: np.ndarray, rel_c2w: np.ndarray, height: int, width: int) -> np.ndarray:
+    """The numpy twin of :func:`ray_map` for one camera: K (3, 3), rel_c2w (4, 4) -> (H, W, 6) float32."""
+    v, u = np.meshgrid(np.arange(height), np.arange(width), indexing="ij")
+    pix = np.stack([u, v, np.ones_like(u)], axis=-1).astype(np.float64)
+    rays = pix @ np.linalg.inv(K.astype(np.float64)).T
+    t = rel_c2w[:3, 3].astype(np.float64)
+    d = rays @ rel_c2w[:3, :3].astype(np.float64).T + t
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True).clip(min=1e-12)
+    return np.concatenate([np.broadcast_to(t, d.shape), d], axis=-1).astype(np.float32)
+
+
 def pinhole_np(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """(3, 3) float64 pinhole intrinsics without skew."""
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], np.float64)

@@ -193,3 +193,50 @@ def test_clips_whose_sampled_frames_do_not_decode_are_skipped_and_counted(tmp_pa
     assert "depth is not a 16-bit PNG" in val[-1].notes[0]
     batches = _take(dm.train_dataloader(), 4)  # every training batch comes from the good clip
     assert all(b[0]["label"] == ["train/000000"] for b in batches)
+
+
+def test_view_inputs_are_drawn_as_the_official_loaders_draw_them():
+    from datamodules.views import OFFICIAL_RAY_MAP_VIEWS, draw_view_inputs
+
+    rng = np.random.default_rng(0)
+    draws = [draw_view_inputs(4, True, OFFICIAL_RAY_MAP_VIEWS, rng) for _ in range(4000)]
+    assert all(d[0] == (True, False) for d in draws)  # the first view is always an image
+    later = Counter(x for d in draws for x in d[1:])
+    n = sum(later.values())
+    assert abs(later[True, False] / n - 0.8) < 0.02 and abs(later[False, True] / n - 0.15) < 0.02
+    assert abs(later[True, True] / n - 0.05) < 0.01
+    assert all(x == (True, False) for x in draw_view_inputs(4, False, OFFICIAL_RAY_MAP_VIEWS, rng))  # not metric
+    state = rng.bit_generator.state
+    assert draw_view_inputs(3, True, None, rng) == [(True, False)] * 3 and rng.bit_generator.state == state
+
+
+def test_ray_map_views_in_training_only_and_the_model_trains_on_them(shards):
+    from gcut3r.backbone.factory import create_model
+    from gcut3r.train.loss import CUT3RLoss
+
+    plain = _take(_dm(shards).train_dataloader(), 1)[0]
+    assert all("ray_map" not in v and not bool(v["ray_mask"].any()) for v in plain)  # the default: images only
+    dm = _dm(shards, ray_map_views=(0.0, 1.0, 0.0), resolutions=[(64, 48)])
+    views = _take(dm.train_dataloader(), 1)[0]
+    assert bool(views[0]["img_mask"].all()) and not bool(views[0]["ray_mask"].any())
+    assert all(not bool(v["img_mask"].any()) and bool(v["ray_mask"].all()) for v in views[1:])
+    np.testing.assert_allclose(views[0]["ray_map"][..., :3].numpy(), 0, atol=1e-6)  # relative to the first view
+    rel = torch.linalg.inv(views[0]["camera_pose"].double()) @ views[2]["camera_pose"].double()
+    np.testing.assert_allclose(views[2]["ray_map"][:, 0, 0, :3].numpy(), rel[:, :3, 3].numpy(), atol=1e-4)
+    val = next(iter(dm.val_dataloader())).views
+    assert all("ray_map" not in v for v in val)
+    torch.manual_seed(0)
+    model = create_model("cut3r_tiny_dpt")
+    preds = model(views)
+    loss, _ = CUT3RLoss()(views, preds)
+    loss.backward()
+    grads = model.patch_embed_ray_map.proj.weight.grad
+    assert torch.isfinite(loss) and grads is not None and float(grads.abs().sum()) > 0  # the ray encoder learns
+
+
+@pytest.mark.parametrize("bad", [(0.8, 0.2), (0.8, 0.3, 0.05), (1.2, -0.2, 0.0), (float("nan"), 0.5, 0.5)])
+def test_bad_ray_map_probabilities_name_the_key(shards, bad):
+    from gcut3r.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="ray_map_views"):
+        _dm(shards, ray_map_views=bad)

@@ -32,7 +32,10 @@ def test_the_recorded_evaluation_reproduces(tmp_path):
     # float32 kernels differ between CPUs in the last bits; 1e-4 relative is far below any effect reported
     for key in ("L2_mean", "L2_scale_free", "ATE_m"):
         assert again[key] == pytest.approx(stored[key], rel=1e-4), key
-    assert again["L2_per_view"] == pytest.approx(stored["L2_per_view"], rel=1e-4)
+    # per view 1e-3: with the same code and packages, view 1's L2 was 0.481335 on the machine that wrote the
+    # record and 0.481521 on another 2-vCPU machine (3.9e-4 apart; not reproduced by switching torch's,
+    # MKL's, oneDNN's, OpenCV's or NumPy's instruction sets on the latter), while the means stay within 1e-4
+    assert again["L2_per_view"] == pytest.approx(stored["L2_per_view"], rel=1e-3)
     assert again["extent_ratio"] == pytest.approx(stored["extent_ratio"], rel=1e-3)
 
 

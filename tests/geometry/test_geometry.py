@@ -129,3 +129,19 @@ def test_tum_round_trip_and_evo(tmp_path):
 
     traj = file_interface.read_tum_trajectory_file(str(tmp_path / "t.txt"))
     np.testing.assert_allclose(np.stack(traj.poses_se3), T, atol=1e-8)
+
+
+def test_ray_maps_follow_the_official_convention_in_torch_and_numpy():
+    K = G.pinhole_np(50.0, 40.0, 31.0, 23.0)
+    T = _poses(1, seed=3)[0]
+    rm_np = G.ray_map_np(K, T, 48, 64)
+    rm = G.ray_map(torch.from_numpy(K)[None], torch.from_numpy(T)[None], 48, 64)[0].numpy()
+    assert rm.shape == rm_np.shape == (48, 64, 6)
+    np.testing.assert_allclose(rm, rm_np, atol=1e-6)
+    # channels 0:3 the camera centre everywhere; 3:6 unit(R K^-1 [u, v, 1] + t) at pixel (u, v) = (10, 5)
+    np.testing.assert_allclose(rm_np[..., :3], np.broadcast_to(T[:3, 3], (48, 64, 3)), atol=1e-6)
+    d = T[:3, :3] @ np.array([(10 - 31.0) / 50.0, (5 - 23.0) / 40.0, 1.0]) + T[:3, 3]
+    np.testing.assert_allclose(rm_np[5, 10, 3:], d / np.linalg.norm(d), atol=1e-6)
+    # the first camera itself: the centre is 0 and the principal point looks along +z
+    first = G.ray_map_np(K, np.eye(4), 48, 64)
+    np.testing.assert_allclose(first[23, 31], [0, 0, 0, 0, 0, 1], atol=1e-7)
