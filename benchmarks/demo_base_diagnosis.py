@@ -166,19 +166,6 @@ def _curve(out: Path) -> tuple[list[tuple[int, float, float]], float | None]:
     return curve, (speeds[-1] if speeds else None)
 
 
-def _angle(R: np.ndarray) -> float:
-    """Rotation angle of a (3, 3) rotation, degrees."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-
-
-def _procrustes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation R of the similarity b ~ s R a + t between (N, 3) point sets (Umeyama, no scale)."""
-    ha = (a - a.mean(0)).T @ (b - b.mean(0))
-    u, _, vt = np.linalg.svd(ha)
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
-    return vt.T @ d @ u.T
-
-
 def _as_query(view: dict[str, Any], first: dict[str, Any]) -> dict[str, Any]:
     """``view`` (batched) given by its ray map relative to ``first`` instead of its image."""
     from gcut3r.geometry import ray_map
@@ -201,6 +188,8 @@ def probe(checkpoint: Path, shards: Path, show: bool = True) -> tuple[dict[str, 
     errors (degrees) and the mean relative changes when view 1 is swapped, printed if ``show``."""
     from gcut3r.backbone.pose_encoding import pose_encoding_to_c2w
     from gcut3r.checkpoint import load_model
+    from gcut3r.eval.metrics.pose import umeyama
+    from gcut3r.geometry import rotation_angle_deg_np
     from gcut3r.train.metrics import sequence_metrics
     from workflows.demo.base import held_out_loader
 
@@ -221,10 +210,10 @@ def probe(checkpoint: Path, shards: Path, show: bool = True) -> tuple[dict[str, 
             first = preds[i]["pts3d_in_other_view"].double().numpy()
             valid = views[i]["valid_mask"].bool().numpy()
             for b in range(gt.shape[0]):
-                errors["ground-truth rotation (no-motion error)"].append(_angle(gt[b]))
-                errors["pose head"].append(_angle(head[b].T @ gt[b]))
-                r = _procrustes(own[b][valid[b]], first[b][valid[b]])
-                errors["point maps"].append(_angle(r.T @ gt[b]))
+                errors["ground-truth rotation (no-motion error)"].append(float(rotation_angle_deg_np(gt[b])))
+                errors["pose head"].append(float(rotation_angle_deg_np(head[b].T @ gt[b])))
+                r, _, _ = umeyama(own[b][valid[b]], first[b][valid[b]])
+                errors["point maps"].append(float(rotation_angle_deg_np(r.T @ gt[b])))
         n = views[0]["img"].shape[0]
         other = {
             k: torch.roll(v, 1, 0) if torch.is_tensor(v) and v.shape[:1] == (n,) else v for k, v in views[0].items()

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcut3r.geometry import axis_angle_to_matrix_np
+
 EPS = 1e-6
 
 
@@ -235,9 +237,8 @@ def _pan(poses: list[np.ndarray], seed: int, max_deg: float) -> list[np.ndarray]
     rate = math.radians(np.random.default_rng([seed, 1]).uniform(-max_deg, max_deg))
     out = []
     for i, c2w in enumerate(poses):
-        c, s = math.cos(i * rate), math.sin(i * rate)
         turned = c2w.copy()
-        turned[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ c2w[:3, :3]
+        turned[:3, :3] = axis_angle_to_matrix_np(np.array([0.0, 0.0, 1.0]), i * rate) @ c2w[:3, :3]
         out.append(turned)
     return out
 

@@ -36,7 +36,7 @@ import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -172,17 +172,23 @@ def _size(frame: dict, fields: tuple[str, str], where: str) -> tuple[int, int]:
     return w, h
 
 
+def _read_json(path: Path, fix: str, not_json: str) -> Any:
+    """The JSON document of ``path``, refused (one line) above ``MAX_JSON_BYTES`` or when it does not
+    parse; ``not_json`` is the message after the path, ``{}`` the parser's reason."""
+    if path.stat().st_size > MAX_JSON_BYTES:
+        raise InputError(f"{path} is larger than {MAX_JSON_BYTES >> 20} MiB; {fix}")
+    try:
+        return json.loads(path.read_text())
+    except ValueError as e:
+        raise InputError(f"{path} {not_json.replace('{}', str(e))}") from e
+
+
 def _read_cameras(path: Path) -> dict:
     """The JSON object of ``path/cameras.json`` with a non-empty list of frame objects."""
     cameras = path_inside(path, CAMERAS)
     if not cameras.is_file():
         raise InputError(f"{path} has no {CAMERAS}; give a folder written by gcut3r reconstruct or gcut3r demo")
-    if cameras.stat().st_size > MAX_JSON_BYTES:
-        raise InputError(f"{cameras} is larger than {MAX_JSON_BYTES >> 20} MiB; {_FIX}")
-    try:
-        meta = json.loads(cameras.read_text())
-    except ValueError as e:
-        raise InputError(f"{cameras} is not a cameras.json of gcut3r ({e}); re-run the verb that wrote it") from e
+    meta = _read_json(cameras, _FIX, "is not a cameras.json of gcut3r ({}); re-run the verb that wrote it")
     frames = meta.get("frames") if isinstance(meta, dict) else None
     if not isinstance(frames, list) or not all(isinstance(f, dict) for f in frames):
         raise InputError(
@@ -345,12 +351,7 @@ def read_scene_index(scenes_dir: Path) -> list[str] | None:
     index = path_inside(scenes_dir, INDEX)
     if not index.is_file():
         return None
-    if index.stat().st_size > MAX_JSON_BYTES:
-        raise InputError(f"{index} is larger than {MAX_JSON_BYTES >> 20} MiB; {_INDEX_FIX}")
-    try:
-        doc = json.loads(index.read_text())
-    except ValueError as e:
-        raise InputError(f"{index} is not JSON ({e}); {_INDEX_FIX}") from e
+    doc = _read_json(index, _INDEX_FIX, "is not JSON ({}); " + _INDEX_FIX)
     labels = doc.get("scenes") if isinstance(doc, dict) else None
     if not isinstance(labels, list):
         raise InputError(f"{index} scenes = {short_repr(labels)} is not a list of scene folder names; {_INDEX_FIX}")
