@@ -102,6 +102,14 @@ VARIANTS: dict[str, Variant] = {
     "no_weight_decay": Variant(fit_args=("--model.init_args.optim.weight_decay=0",)),
     # the simplest cross-view problem: pairs of consecutive frames
     "views_2_stride_1": Variant(fit_args=("--data.init_args.num_views=2",), dataset_keys=", max_stride: 1"),
+    # the easiest relative pose there is: pairs of views of a camera that only turns (an image
+    # shift), no crop augmentation, lr 1e-3 (as memorise_8), long (--steps 4000)
+    "pan_only_pairs": Variant(
+        scene=dict(step_fraction=0.0, pan_deg=10.0),
+        fit_args=("--data.init_args.num_views=2", "--data.init_args.aug_crop=0", "--model.init_args.optim.lr=1e-3"),
+    ),
+    # the pose head's raw quaternion kept near unit norm (output-preserving rescale after each step)
+    "quaternion_norm": Variant(fit_args=("--model.init_args.quaternion_norm_max=2",)),
 }
 
 

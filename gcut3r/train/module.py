@@ -19,9 +19,10 @@ from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor
 
 from gcut3r.backbone.config import get_preset
+from gcut3r.backbone.heads.quaternion_norm import last_pose_layer, raw_quaternion_norm, rescale_quaternion
 from gcut3r.backbone.model import CUT3R
 from gcut3r.checkpoint import checkpoint_available, load_model
-from gcut3r.errors import InputError, MissingFileError
+from gcut3r.errors import ConfigError, InputError, MissingFileError
 from gcut3r.guidance.combinations import all_combinations, normalise, short_label
 from gcut3r.guidance.config import GuidanceConfig
 from gcut3r.guidance.model import GCUT3R
@@ -65,6 +66,12 @@ class GCUT3RModule(pl.LightningModule):
         compile: ``torch.compile`` the repeated blocks (:mod:`gcut3r.backbone.compile`): slower
             first steps while it compiles (one graph per block type and shape class), then
             faster ones; parameter names and checkpoints unchanged.
+        quaternion_norm_max: After an optimiser step whose views' mean raw quaternion norm (the
+            pose head's output before normalising, logged as ``train/raw_quaternion_norm``)
+            exceeds this, rescale the pose head's quaternion rows to norm 1
+            (:mod:`gcut3r.backbone.heads.quaternion_norm`: no output changes, the rotation's
+            gradient is restored; a head that does not yet see the rotation otherwise drifts
+            to |q| >> 1 and stops learning it). None: as the official training (no rescale).
     """
 
     def __init__(
@@ -87,6 +94,7 @@ class GCUT3RModule(pl.LightningModule):
         log_images_every_n_steps: int = 0,
         seed: int = 0,
         compile: bool = False,
+        quaternion_norm_max: float | None = None,
     ) -> None:
         super().__init__()
         # plain dicts come back from a checkpoint's hyper-parameters (load_from_checkpoint)
@@ -104,6 +112,11 @@ class GCUT3RModule(pl.LightningModule):
             self.model.set_gradient_checkpointing()
         if compile:
             self.model.compile_blocks()
+        if quaternion_norm_max is not None and not quaternion_norm_max >= 1.0:
+            raise ConfigError(f"model.init_args.quaternion_norm_max must be >= 1 (or null), got {quaternion_norm_max}")
+        self.quaternion_norm_max = quaternion_norm_max
+        self._quaternion_norms: list[Tensor] = []
+        last_pose_layer(self.model).register_forward_hook(self._record_quaternion_norm)
         self.criterion = CUT3RLoss(loss)
         self.optim_config = optim or OptimConfig()
         self.mode = mode
@@ -149,6 +162,7 @@ class GCUT3RModule(pl.LightningModule):
                 "tbptt_grad_clip": tbptt_grad_clip,
                 "log_images_every_n_steps": log_images_every_n_steps,
                 "seed": seed,
+                "quaternion_norm_max": quaternion_norm_max,
             }
         )
 
@@ -224,6 +238,27 @@ class GCUT3RModule(pl.LightningModule):
         self._log_step(loss, details, views)
         self._maybe_log_image(views, preds)
         return loss
+
+    def _record_quaternion_norm(self, module: torch.nn.Module, inputs: Any, output: Tensor) -> None:
+        """Forward hook of the pose head's last layer: keep the mean raw quaternion norm of each
+        training view (a tensor; read once per step in :meth:`on_train_batch_end`)."""
+        if module.training:
+            self._quaternion_norms.append(raw_quaternion_norm(output.detach()).mean())
+
+    def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
+        if not self._quaternion_norms:
+            return
+        norm = torch.stack(self._quaternion_norms).mean().float()
+        self._quaternion_norms.clear()
+        if self.quaternion_norm_max is not None and self.trainer.world_size > 1:
+            norm = self.trainer.strategy.reduce(norm, reduce_op="mean")  # every rank rescales alike
+        value = float(norm)
+        self.log("train/raw_quaternion_norm", value, batch_size=1)
+        layer = last_pose_layer(self.model)
+        if self.quaternion_norm_max is not None and value > self.quaternion_norm_max and layer.weight.requires_grad:
+            optimizer = self.optimizers()
+            optimizer = optimizer[0] if isinstance(optimizer, list) else optimizer
+            rescale_quaternion(layer, 1.0 / value, getattr(optimizer, "optimizer", optimizer))
 
     def _tbptt_step(self, views: list[dict[str, Any]]) -> Tensor | None:
         opt = self.optimizers()

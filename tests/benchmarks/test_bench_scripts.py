@@ -109,3 +109,21 @@ def test_demo_base_diagnosis_trains_a_variant_and_probes_the_shipped_base(tmp_pa
     # the shipped base is blind to camera motion (docs/demo.md): its pose head scores what "no motion" scores
     assert abs(means["pose head"] - means["ground-truth rotation (no-motion error)"]) < 1.0
     assert means["view 2 camera_pose"] < 0.05  # and view 2's pose hardly depends on view 1
+
+
+@pytest.mark.slow  # one short fine-tune (about a minute)
+def test_demo_prior_use_tabulates_validation_clips_from_the_rescaled_base(tmp_path: Path) -> None:
+    common = ("--out", str(tmp_path), "--train-clips", "8", "--val-clips", "4", "--max-steps", "0")
+    done = _run("benchmarks/demo_prior_use.py", "--variants", "rescaled_base", *common)
+    assert done.returncode == 0, done.stderr[-3000:]
+    cells = [[c.strip() for c in line.split("|")[1:-1]] for line in done.stdout.splitlines() if line.startswith("| ")]
+    rows = {row[0]: row[1:] for row in cells if row[1][:1].isdigit() and len(row) == 5}
+    assert len(rows) == 8  # every prior combination, from the validation clips
+    assert len({tuple(v) for v in rows.values()}) == 1  # 0 steps: zero-initialised guidance, every row the same
+    from gcut3r.backbone.heads.quaternion_norm import last_pose_layer, raw_quaternion_norm
+    from gcut3r.checkpoint import load_model
+
+    model = load_model(tmp_path / "base_unit_quaternion.pth")
+    raw = last_pose_layer(model).bias.detach()
+    assert float(raw_quaternion_norm(raw)) < 2  # the shipped base's |q| ~ 15, rescaled
+    assert (tmp_path / "shards" / "val" / "index.json").is_file()
