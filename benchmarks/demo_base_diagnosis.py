@@ -72,6 +72,9 @@ VARIANTS: dict[str, Variant] = {
     "tiny": Variant(),
     "patch8_dec64_state64": Variant(preset=WIDE),
     "pose_weight_10": Variant(fit_args=("--model.init_args.loss.pose_weight=10",)),
+    # the weight at which benchmarks/shift_pairs.py's tiny CUT3R learns whole-token shifts
+    "pose_weight_100": Variant(fit_args=("--model.init_args.loss.pose_weight=100",)),
+    "pose_weight_100_patch8_dec64_state64": Variant(preset=WIDE, fit_args=("--model.init_args.loss.pose_weight=100",)),
     "lr_1e-3": Variant(fit_args=("--model.init_args.optim.lr=1e-3",)),
     "stride_1": Variant(dataset_keys=", max_stride: 1"),
     # a third of the camera displacement per frame (and so of the rotation between views)

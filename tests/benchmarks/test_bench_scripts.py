@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -127,3 +128,32 @@ def test_demo_prior_use_tabulates_validation_clips_from_the_rescaled_base(tmp_pa
     raw = last_pose_layer(model).bias.detach()
     assert float(raw_quaternion_norm(raw)) < 2  # the shipped base's |q| ~ 15, rescaled
     assert (tmp_path / "shards" / "val" / "index.json").is_file()
+
+
+def test_shift_pairs_geometry_is_exact() -> None:
+    """View 2 is view 1 shifted by s pixels, and the second camera sits where that shift says."""
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from shift_pairs import FOCAL, pair
+
+    views, s = pair(np.random.default_rng(1), max_shift=20, quantum=1)
+    assert s != 0
+    a, b = views[0]["img"], views[1]["img"]  # (3, H, W)
+    if s > 0:
+        assert torch.equal(a[:, :, s:], b[:, :, :-s])
+    else:
+        assert torch.equal(a[:, :, :s], b[:, :, -s:])
+    depth = float(views[0]["depthmap"][0, 0])
+    assert abs(float(views[1]["camera_pose"][0, 3]) - s * depth / FOCAL) < 1e-5
+    # a pixel of view 1 and its shifted twin in view 2 are the same world point
+    u = 40
+    torch.testing.assert_close(views[0]["pts3d"][10, u], views[1]["pts3d"][10, u - s], atol=1e-5, rtol=0)
+
+
+@pytest.mark.slow  # a few training steps of the tiny model
+def test_shift_pairs_trains_and_reports() -> None:
+    done = _run("benchmarks/shift_pairs.py", "--steps", "3", "--eval-every", "3", "--batch", "2")
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| ") and line[2:3].isdigit()]
+    assert [r.split("|")[1].strip() for r in rows] == ["0", "3"]
