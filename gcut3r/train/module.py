@@ -115,7 +115,8 @@ class GCUT3RModule(pl.LightningModule):
         if quaternion_norm_max is not None and not quaternion_norm_max >= 1.0:
             raise ConfigError(f"model.init_args.quaternion_norm_max must be >= 1 (or null), got {quaternion_norm_max}")
         self.quaternion_norm_max = quaternion_norm_max
-        self._quaternion_norms: list[Tensor] = []
+        self._quaternion_norm_sum: Tensor | None = None  # over the training views of this step
+        self._quaternion_norm_count = 0
         last_pose_layer(self.model).register_forward_hook(self._record_quaternion_norm)
         self.criterion = CUT3RLoss(loss)
         self.optim_config = optim or OptimConfig()
@@ -240,16 +241,18 @@ class GCUT3RModule(pl.LightningModule):
         return loss
 
     def _record_quaternion_norm(self, module: torch.nn.Module, inputs: Any, output: Tensor) -> None:
-        """Forward hook of the pose head's last layer: keep the mean raw quaternion norm of each
-        training view (a tensor; read once per step in :meth:`on_train_batch_end`)."""
+        """Forward hook of the pose head's last layer: add up the mean raw quaternion norm of each
+        training view (a tensor, constant memory; read once per step in :meth:`on_train_batch_end`)."""
         if module.training:
-            self._quaternion_norms.append(raw_quaternion_norm(output.detach()).mean())
+            norm = raw_quaternion_norm(output.detach()).mean()
+            self._quaternion_norm_sum = norm if self._quaternion_norm_sum is None else self._quaternion_norm_sum + norm
+            self._quaternion_norm_count += 1
 
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
-        if not self._quaternion_norms:
+        if self._quaternion_norm_sum is None:
             return
-        norm = torch.stack(self._quaternion_norms).mean().float()
-        self._quaternion_norms.clear()
+        norm = (self._quaternion_norm_sum / self._quaternion_norm_count).float()
+        self._quaternion_norm_sum, self._quaternion_norm_count = None, 0
         if self.quaternion_norm_max is not None and self.trainer.world_size > 1:
             norm = self.trainer.strategy.reduce(norm, reduce_op="mean")  # every rank rescales alike
         value = float(norm)
