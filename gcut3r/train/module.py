@@ -106,14 +106,14 @@ class GCUT3RModule(pl.LightningModule):
             loss = LossConfig(**loss)
         if isinstance(optim, dict):
             optim = OptimConfig(**optim)
+        if quaternion_norm_max is not None and not quaternion_norm_max >= 1.0:
+            raise ConfigError(f"model.init_args.quaternion_norm_max must be >= 1 (or null), got {quaternion_norm_max}")
         self.model = self._build(preset, init_checkpoint, guidance)
         counts = apply_freeze(self.model, freeze, freeze_regex or (), train_regex or ())
         if gradient_checkpointing:
             self.model.set_gradient_checkpointing()
         if compile:
             self.model.compile_blocks()
-        if quaternion_norm_max is not None and not quaternion_norm_max >= 1.0:
-            raise ConfigError(f"model.init_args.quaternion_norm_max must be >= 1 (or null), got {quaternion_norm_max}")
         self.quaternion_norm_max = quaternion_norm_max
         self._quaternion_norm_sum: Tensor | None = None  # over the training views of this step
         self._quaternion_norm_count = 0
@@ -253,12 +253,15 @@ class GCUT3RModule(pl.LightningModule):
             return
         norm = (self._quaternion_norm_sum / self._quaternion_norm_count).float()
         self._quaternion_norm_sum, self._quaternion_norm_count = None, 0
-        if self.quaternion_norm_max is not None and self.trainer.world_size > 1:
+        if self.quaternion_norm_max is None:
+            self.log("train/raw_quaternion_norm", norm, batch_size=1)  # a tensor: no host sync per step
+            return
+        if self.trainer.world_size > 1:
             norm = self.trainer.strategy.reduce(norm, reduce_op="mean")  # every rank rescales alike
+        self.log("train/raw_quaternion_norm", norm, batch_size=1)
         value = float(norm)
-        self.log("train/raw_quaternion_norm", value, batch_size=1)
         layer = last_pose_layer(self.model)
-        if self.quaternion_norm_max is not None and value > self.quaternion_norm_max and layer.weight.requires_grad:
+        if value > self.quaternion_norm_max and layer.weight.requires_grad:
             optimizer = self.optimizers()
             optimizer = optimizer[0] if isinstance(optimizer, list) else optimizer
             rescale_quaternion(layer, 1.0 / value, getattr(optimizer, "optimizer", optimizer))
